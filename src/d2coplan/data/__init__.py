@@ -1,0 +1,22 @@
+"""Labelled datasets (scenes + Expert actions) and PyG batches."""
+
+from .batch import graph_batch, scenes_to_batch
+from .dataset import (
+    SceneDataset,
+    cache_key,
+    generate,
+    load_or_generate,
+    pack_targets,
+    unpack_targets,
+)
+
+__all__ = [
+    "SceneDataset",
+    "cache_key",
+    "generate",
+    "graph_batch",
+    "load_or_generate",
+    "pack_targets",
+    "scenes_to_batch",
+    "unpack_targets",
+]

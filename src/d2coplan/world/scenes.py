@@ -1,0 +1,120 @@
+"""Batched scenes and their sampling from the paper's Gaussian-mixture target density."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import tensorclass
+
+from .config import WorldConfig
+
+
+@tensorclass
+class Scenes:
+    """A batch of B coverage scenes on one G x G grid with N robots each.
+
+    Fields:
+        targets: bool ``[B, G, G]``, one target per occupied cell.
+        robots: long ``[B, N, 2]``, each robot's ``(row, col)`` cell.
+    """
+
+    targets: torch.Tensor
+    robots: torch.Tensor
+
+    def __post_init__(self) -> None:
+        t, r = self.targets, self.robots
+        if t.dim() != len(self.batch_size) + 2 or t.shape[-1] != t.shape[-2]:
+            raise ValueError(f"targets must be [B, G, G], got shape {tuple(t.shape)}")
+        if t.dtype != torch.bool:
+            raise TypeError(f"targets must be torch.bool, got {t.dtype}")
+        if r.dim() != len(self.batch_size) + 2 or r.shape[-1] != 2:
+            raise ValueError(f"robots must be [B, N, 2] (row, col), got shape {tuple(r.shape)}")
+        if r.dtype != torch.long:
+            raise TypeError(f"robots must be torch.long, got {r.dtype}")
+        g = t.shape[-1]
+        if r.numel() and (r.min() < 0 or r.max() >= g):
+            bad = r[(r < 0) | (r >= g)][0].item()
+            raise ValueError(f"robot coordinate {bad} is off the grid; allowed: [0, {g - 1}]")
+
+    @property
+    def grid(self) -> int:
+        """Grid side G."""
+        return self.targets.shape[-1]
+
+    @property
+    def n_robots(self) -> int:
+        """Robots per scene N."""
+        return self.robots.shape[-2]
+
+
+def check_scenes(config: WorldConfig, scenes: Scenes) -> None:
+    """Raise ``ValueError`` when ``scenes`` were drawn on another grid than ``config.grid``."""
+    if scenes.grid != config.grid:
+        raise ValueError(
+            f"scenes have grid {scenes.grid} but the WorldConfig has grid={config.grid}"
+        )
+
+
+def mixture_density(
+    config: WorldConfig, n_scenes: int, generator: torch.Generator | None = None
+) -> torch.Tensor:
+    """Sample SPEC's Gaussian-mixture categorical density over cells: float ``[B, G*G]``, rows sum to 1."""
+    g, k_max = config.grid, config.max_components
+    k = torch.randint(
+        config.min_components, config.max_components + 1, (n_scenes,), generator=generator
+    )
+    active = torch.arange(k_max)[None, :] < k[:, None]  # [B, K]
+    mu = torch.rand(n_scenes, k_max, 2, generator=generator, dtype=torch.float32) * g
+    sig_idx = torch.randint(0, len(config.sigmas), (n_scenes, k_max), generator=generator)
+    sigma = torch.tensor(config.sigmas, dtype=torch.float32)[sig_idx]  # [B, K]
+    flip = torch.rand(n_scenes, k_max, generator=generator) < config.flip_prob
+    sign = torch.where(flip, -1.0, 1.0) * active
+    cells = torch.arange(g, dtype=torch.float32)
+    # exp(-|x-mu|^2 / 2s^2) factorises over rows and cols, so the sum over bumps is one batched matmul
+    er = torch.exp(-((cells[None, None, :] - mu[..., 0:1]) ** 2) / (2 * sigma[..., None] ** 2))
+    ec = torch.exp(-((cells[None, None, :] - mu[..., 1:2]) ** 2) / (2 * sigma[..., None] ** 2))
+    dens = torch.einsum("bkr,bkc->brc", er * sign[..., None], ec).reshape(n_scenes, g * g)
+    dens = dens - dens.min(dim=1, keepdim=True).values
+    total = dens.sum(dim=1, keepdim=True)
+    flat = total <= 0  # a constant mixture: fall back to uniform
+    dens = torch.where(flat, torch.ones_like(dens), dens)
+    return (dens / dens.sum(dim=1, keepdim=True)).to(torch.float32)
+
+
+def sample_targets(
+    config: WorldConfig, n_scenes: int, generator: torch.Generator | None = None
+) -> torch.Tensor:
+    """Draw ``density * G^2`` cells with replacement from the mixture: bool ``[B, G, G]`` occupancy."""
+    g = config.grid
+    probs = mixture_density(config, n_scenes, generator)
+    idx = torch.multinomial(probs, config.n_target_draws, replacement=True, generator=generator)
+    occ = torch.zeros(n_scenes, g * g, dtype=torch.bool)
+    occ.scatter_(1, idx, True)
+    return occ.view(n_scenes, g, g)
+
+
+def sample_robots(
+    config: WorldConfig, n_scenes: int, n_robots: int, generator: torch.Generator | None = None
+) -> torch.Tensor:
+    """Robot cells uniform on the grid (sharing allowed): long ``[B, N, 2]``."""
+    return torch.randint(0, config.grid, (n_scenes, n_robots, 2), generator=generator)
+
+
+def _check_counts(n_scenes: int, n_robots: int) -> None:
+    for name, v, low in (("n_scenes", n_scenes, 0), ("n_robots", n_robots, 1)):
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise TypeError(f"{name} must be an int, got {v!r}")
+        if v < low:
+            raise ValueError(f"{name}={v} is out of range; allowed: >= {low}")
+
+
+def sample_scenes(
+    config: WorldConfig,
+    n_scenes: int,
+    n_robots: int,
+    generator: torch.Generator | None = None,
+) -> Scenes:
+    """Sample B scenes (targets ``[B, G, G]``, robots ``[B, N, 2]``); reproducible for a seeded generator."""
+    _check_counts(n_scenes, n_robots)
+    targets = sample_targets(config, n_scenes, generator)
+    robots = sample_robots(config, n_scenes, n_robots, generator)
+    return Scenes(targets=targets, robots=robots, batch_size=[n_scenes])
