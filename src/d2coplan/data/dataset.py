@@ -72,7 +72,11 @@ class SceneDataset:
             raise ValueError(f"unknown split {name!r}; allowed: {list(SPLITS)}")
         s = len(self)
         n_train, n_val = int(round(0.6 * s)), int(round(0.2 * s))
-        bounds = {"train": (0, n_train), "val": (n_train, n_train + n_val), "test": (n_train + n_val, s)}
+        bounds = {
+            "train": (0, n_train),
+            "val": (n_train, n_train + n_val),
+            "test": (n_train + n_val, s),
+        }
         lo, hi = bounds[name]
         return torch.arange(lo, hi)
 
@@ -132,7 +136,9 @@ def generate(
         g = torch.Generator().manual_seed(int(seed) * 1_000_003 + c)
         scenes = sample_scenes(config, m, n_robots, g)
         labels = labeler(scenes)
-        parts.append((pack_targets(scenes.targets), scenes.robots.to(torch.int16), labels.to(torch.int8)))
+        parts.append(
+            (pack_targets(scenes.targets), scenes.robots.to(torch.int16), labels.to(torch.int8))
+        )
         bar.update(m)
     bar.close()
     if parts:
@@ -198,7 +204,12 @@ def load_or_generate(
         atomic_save(
             {
                 "key": key,
-                "meta": {"world": config.to_dict(), "n_scenes": n_scenes, "n_robots": n_robots, "seed": seed},
+                "meta": {
+                    "world": config.to_dict(),
+                    "n_scenes": n_scenes,
+                    "n_robots": n_robots,
+                    "seed": seed,
+                },
                 "targets": ds.targets,
                 "robots": ds.robots,
                 "labels": ds.labels,

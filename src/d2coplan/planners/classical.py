@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 
 from ..world import N_ACTIONS, Scenes, WorldConfig, adjacency, check_scenes, footprints
-from .greedy import greedy_assign
+from .greedy import greedy_assign, initial_values
 
 
 class Expert:
@@ -57,11 +57,17 @@ class DecentralizedGreedy:
         hood = hood.reshape(b * n, n)
         out = torch.empty(b * n, dtype=torch.long)
         w = self.config.footprint_size
+        values = initial_values(scenes.targets, fp)  # one table per scene, shared by its robots
         for s in range(0, b * n, self.chunk):
             e = min(s + self.chunk, b * n)
             sc = scene_of[s:e]
             acts = greedy_assign(
-                scenes.targets[sc], fp[sc], active=hood[s:e], ego=ego[s:e], window=w
+                scenes.targets[sc],
+                fp[sc],
+                active=hood[s:e],
+                ego=ego[s:e],
+                window=w,
+                values=values[sc],
             )
             out[s:e] = acts.gather(1, ego[s:e, None]).squeeze(1)
         return out.view(b, n)

@@ -13,11 +13,12 @@ import torch
 
 
 def summed_area(x: torch.Tensor) -> torch.Tensor:
-    """Zero-padded summed-area table of ``[P, H, W]``: int32 ``[P, H+1, W+1]``."""
-    p, h, w = x.shape
-    s = torch.zeros(p, h + 1, w + 1, dtype=torch.int32, device=x.device)
-    s[:, 1:, 1:] = x.to(torch.int32).cumsum(1).cumsum(2)
-    return s
+    """Zero-padded summed-area table of ``[P, H, W]``: float32 ``[P, H+1, W+1]``.
+
+    float32 holds every count exactly up to 2^24 cells, and its cumsum is several times faster
+    than an integer one on the CPU.
+    """
+    return torch.nn.functional.pad(x.float().cumsum(2).cumsum(1), (1, 0, 1, 0))
 
 
 def box_sums(sat: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
@@ -33,12 +34,19 @@ def box_sums(sat: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
     return at(r1 + 1, c1 + 1) - at(r0, c1 + 1) - at(r1 + 1, c0) + at(r0, c0)
 
 
+def initial_values(targets: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
+    """Targets inside each candidate box: float ``[P, N, A]`` from targets ``[P, G, G]``, boxes ``[P, N, A, 4]``."""
+    p, n, a = boxes.shape[:3]
+    return box_sums(summed_area(targets), boxes.reshape(p, n * a, 4)).view(p, n, a)
+
+
 def greedy_assign(
     targets: torch.Tensor,
     boxes: torch.Tensor,
     active: torch.Tensor | None = None,
     ego: torch.Tensor | None = None,
     window: int | None = None,
+    values: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Greedy max-coverage assignment of one box per active robot, batched over P problems.
 
@@ -48,6 +56,8 @@ def greedy_assign(
         active: bool ``[P, N]`` robots that take part (default all); others keep action 0.
         ego: long ``[P]``: stop a problem as soon as this robot is assigned (DG); default none.
         window: largest box side (default: inferred from ``boxes``).
+        values: float ``[P, N, A]`` targets inside each box, when already known (DG shares one
+            table per scene across its sub-problems); computed from ``targets`` otherwise.
 
     Returns:
         long ``[P, N]``: each robot's action. Picks the (robot, action) with the most uncovered
@@ -67,60 +77,68 @@ def greedy_assign(
         )
     w = window
     flat_boxes = boxes.reshape(p, n * a, 4)
-    values = box_sums(summed_area(targets), flat_boxes).view(p, n, a)
-    values = values.masked_fill(~active[..., None], -1)
-    # uncovered targets, padded so that a w x w window anchored at any box corner stays inside
-    uncovered = torch.zeros(p, g + w, g + w, dtype=torch.bool, device=dev)
-    uncovered[:, :g, :g] = targets
+    if values is None:
+        values = initial_values(targets, boxes)
+    values = values.masked_fill(~active[..., None], -1.0)
+    if g < w:
+        raise ValueError(f"grid {g} is smaller than the box window {w}")
+    # uncovered targets, flattened so that each pick reads and clears a w x w window with one
+    # gather and one scatter; windows are anchored inside the grid (grid >= w is validated)
+    uncovered = targets.reshape(p, g * g).clone()
     ar = torch.arange(w, device=dev)
-    live = torch.arange(p, device=dev)  # problems still assigning, as indices into the outputs
+    win_offsets = (ar[:, None] * g + ar[None, :]).reshape(-1)  # [w*w]
+    live = torch.arange(p, device=dev)  # problems still in the working set, as output indices
+    finished = torch.zeros(p, dtype=torch.bool, device=dev)  # done, awaiting removal
     remaining = active.sum(1)
     for _ in range(n):
-        if live.numel() == 0:
+        m = live.numel()
+        if m == 0:
             break
-        best_val, best = values.view(live.numel(), n * a).max(1)
+        best_val, best = values.view(m, n * a).max(1)
         # torch.max returns the first maximal index, i.e. lowest robot, then lowest action
         robot, action = best // a, best % a
         # every remaining value is 0 (or none left): remaining robots would all take action 0
         zero = best_val <= 0
-        li = torch.arange(live.numel(), device=dev)
-        actions[live, robot] = torch.where(zero, 0, action)
-        done = zero.clone()
+        li = torch.arange(m, device=dev)
+        rows = live[~finished]
+        actions[rows, robot[~finished]] = torch.where(zero, 0, action)[~finished]
         values[li, robot] = -1
         remaining = remaining - 1
-        done |= remaining <= 0
+        done = zero | (remaining <= 0)
         if ego is not None:
             done |= robot == ego
         picked = flat_boxes[li, best]  # [L, 4]
         r0, r1, c0, c1 = picked.unbind(-1)
-        rows = r0[:, None] + ar
-        cols = c0[:, None] + ar
-        inbox = (ar[None, :] <= (r1 - r0)[:, None])[:, :, None] & (
-            ar[None, :] <= (c1 - c0)[:, None]
+        a0, b0 = r0.clamp(max=g - w), c0.clamp(max=g - w)  # window anchor
+        flat_idx = (a0 * g + b0)[:, None] + win_offsets  # [L, w*w]
+        wr, wc = ar[None, :] + a0[:, None], ar[None, :] + b0[:, None]  # window rows / cols
+        inbox = ((wr >= r0[:, None]) & (wr <= r1[:, None]))[:, :, None] & (
+            (wc >= c0[:, None]) & (wc <= c1[:, None])
         )[:, None, :]
-        idx = (li[:, None, None], rows[:, :, None], cols[:, None, :])
-        win = uncovered[idx]
+        inbox = inbox.view(m, w * w)
+        win = uncovered.gather(1, flat_idx)
         newly = win & inbox
-        uncovered[idx] = win & ~inbox
+        uncovered.scatter_(1, flat_idx, win & ~inbox)
         # subtract the newly covered targets inside each candidate's intersection with the pick
-        local = summed_area(newly)
+        local = summed_area(newly.view(m, w, w))
         q = flat_boxes
-        ir0 = torch.maximum(q[..., 0], r0[:, None]) - r0[:, None]
-        ir1 = torch.minimum(q[..., 1], r1[:, None]) - r0[:, None]
-        ic0 = torch.maximum(q[..., 2], c0[:, None]) - c0[:, None]
-        ic1 = torch.minimum(q[..., 3], c1[:, None]) - c0[:, None]
+        ir0 = torch.maximum(q[..., 0], r0[:, None]) - a0[:, None]
+        ir1 = torch.minimum(q[..., 1], r1[:, None]) - a0[:, None]
+        ic0 = torch.maximum(q[..., 2], c0[:, None]) - b0[:, None]
+        ic1 = torch.minimum(q[..., 3], c1[:, None]) - b0[:, None]
         hit = (ir0 <= ir1) & (ic0 <= ic1)
-        inter = torch.stack(
-            [ir0.clamp(0, w - 1), ir1.clamp(0, w - 1), ic0.clamp(0, w - 1), ic1.clamp(0, w - 1)],
-            dim=-1,
-        )
+        inter = torch.stack([ir0, ir1, ic0, ic1], dim=-1).clamp_(0, w - 1)
         dec = box_sums(local, inter) * hit
-        v = values.view(live.numel(), n * a)
-        values = torch.where(v >= 0, v - dec, v).view(live.numel(), n, a)
-        keep = ~done
-        if not bool(keep.all()):
+        v = values.view(m, n * a)
+        finished |= done
+        # finished problems keep running on dummy values until removed; they write nothing
+        values = torch.where((v >= 0) & ~finished[:, None], v - dec, -1.0).view(m, n, a)
+        # drop finished problems once they are a quarter of the working set (copies cost too)
+        n_fin = int(finished.sum())
+        if n_fin and 4 * n_fin >= m:
+            keep = ~finished
             live, values, uncovered = live[keep], values[keep], uncovered[keep]
-            flat_boxes, remaining = flat_boxes[keep], remaining[keep]
+            flat_boxes, remaining, finished = flat_boxes[keep], remaining[keep], finished[keep]
             if ego is not None:
                 ego = ego[keep]
     return actions

@@ -15,7 +15,9 @@ from ..world import N_ACTIONS, Scenes, WorldConfig
 _DIRS = ((0, 0), (-1, 0), (1, 0), (0, -1), (0, 1))
 
 
-def footprint_box(config: WorldConfig, row: int, col: int, action: int) -> tuple[int, int, int, int]:
+def footprint_box(
+    config: WorldConfig, row: int, col: int, action: int
+) -> tuple[int, int, int, int]:
     """Inclusive box (r0, r1, c0, c1) swept by one action, computed cell by cell."""
     g, d, rs = config.grid, config.step, config.sensing_range
     nr = min(max(row + _DIRS[action][0] * d, 0), g - 1)
@@ -98,7 +100,10 @@ def dg_ref(config: WorldConfig, scenes: Scenes) -> torch.Tensor:
 def random_ref(scenes: Scenes, seed: int = 0) -> torch.Tensor:
     """Loop Random: one scene at a time from the same seeded stream: long ``[B, N]``."""
     g = torch.Generator().manual_seed(seed)
-    rows = [torch.randint(0, N_ACTIONS, (1, scenes.n_robots), generator=g) for _ in range(scenes.batch_size[0])]
+    rows = [
+        torch.randint(0, N_ACTIONS, (1, scenes.n_robots), generator=g)
+        for _ in range(scenes.batch_size[0])
+    ]
     return torch.cat(rows) if rows else torch.zeros(0, scenes.n_robots, dtype=torch.long)
 
 

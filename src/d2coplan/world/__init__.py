@@ -17,7 +17,14 @@ from .geometry import (
     union_mask,
 )
 from .graph import adjacency, graph_shift, shift_operator, to_edge_index
-from .scenes import Scenes, check_scenes, mixture_density, sample_robots, sample_scenes, sample_targets
+from .scenes import (
+    Scenes,
+    check_scenes,
+    mixture_density,
+    sample_robots,
+    sample_scenes,
+    sample_targets,
+)
 
 __all__ = [
     "ACTION_DIRECTIONS",

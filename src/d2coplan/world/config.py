@@ -66,7 +66,9 @@ class WorldConfig:
         if not 0.0 <= float(self.flip_prob) <= 1.0:
             raise ValueError(f"flip_prob={self.flip_prob} is out of range; allowed: [0, 1]")
         if self.graph_shift not in GRAPH_SHIFTS:
-            raise ValueError(f"graph_shift={self.graph_shift!r} is unknown; allowed: {GRAPH_SHIFTS}")
+            raise ValueError(
+                f"graph_shift={self.graph_shift!r} is unknown; allowed: {GRAPH_SHIFTS}"
+            )
         _check_int("max_speed", self.max_speed, 0)
         _check_int("history", self.history, 1)
 
