@@ -6,7 +6,7 @@ defaults:
 n_scenes: 40000  # scenes to generate (the paper's dataset size)
 n_robots: 20  # robots per scene (the paper trains on 20)
 seed: 0  # dataset seed: same seed and config, same bytes
-chunk: 2000  # scenes sampled and labelled at a time (part of the cache key)
+chunk: 1000  # scenes sampled and labelled at a time (part of the cache key)
 cache_dir: ${oc.env:D2COPLAN_CACHE,${hydra:runtime.cwd}/.cache/d2coplan}  # where datasets are cached
 
 hydra:

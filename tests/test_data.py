@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from d2coplan.data import load_or_generate, pack_targets, scenes_to_batch, unpack_targets
+from d2coplan.data import generate, load_or_generate, pack_targets, scenes_to_batch, unpack_targets
 from d2coplan.planners import Expert
 from d2coplan.world import WorldConfig, local_maps, sample_scenes, shift_operator
 
@@ -150,3 +150,10 @@ def test_data_command_generates_then_reuses(tmp_path: Path) -> None:
     assert second.returncode == 0, second.stderr
     assert "reused cached dataset" in second.stdout
     assert len(list(tmp_path.glob("scenes-*.pt"))) == 1
+
+
+def test_threads_do_not_change_the_dataset() -> None:
+    one = generate(CFG, 25, 5, seed=4, chunk=6, progress=False, workers=1)
+    two = generate(CFG, 25, 5, seed=4, chunk=6, progress=False, workers=2)
+    for a, b in ((one.targets, two.targets), (one.robots, two.robots), (one.labels, two.labels)):
+        assert torch.equal(a, b)

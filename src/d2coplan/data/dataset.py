@@ -7,6 +7,7 @@ import json
 import logging
 import os
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -113,33 +114,46 @@ def cache_key(config: WorldConfig, n_scenes: int, n_robots: int, seed: int, chun
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
+def _label_chunk(
+    config: WorldConfig, m: int, n_robots: int, chunk_seed: int, labeler
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Sample and label one chunk: packed targets, int16 robots, int8 labels."""
+    scenes = sample_scenes(config, m, n_robots, torch.Generator().manual_seed(chunk_seed))
+    labels = labeler(scenes)
+    return pack_targets(scenes.targets), scenes.robots.to(torch.int16), labels.to(torch.int8)
+
+
 def generate(
     config: WorldConfig,
     n_scenes: int,
     n_robots: int,
     seed: int = 0,
-    chunk: int = 2000,
+    chunk: int = 1000,
     progress: bool = True,
     labeler=None,
+    workers: int | None = None,
 ) -> SceneDataset:
-    """Sample scenes and label them with the Expert, ``chunk`` scenes at a time (chunk c seeded by
-    ``(seed, c)``, so a dataset is the same whatever else ran before)."""
+    """Sample scenes and label them with the Expert, ``chunk`` scenes at a time.
+
+    Chunk ``c`` has its own generator seeded by ``(seed, c)``, so the dataset does not depend on
+    what ran before nor on ``workers`` (threads that label chunks side by side; torch releases the
+    GIL, which keeps both cores busy through the single-threaded kernels too).
+    """
     from ..planners import Expert
 
     if chunk < 1:
         raise ValueError(f"chunk={chunk} is out of range; allowed: >= 1")
     labeler = labeler or Expert(config)
+    workers = workers or min(2, os.cpu_count() or 1)
+    starts = list(range(0, n_scenes, chunk))
+    jobs = [(min(chunk, n_scenes - s), int(seed) * 1_000_003 + c) for c, s in enumerate(starts)]
     parts = []
     bar = tqdm(total=n_scenes, desc="labelling scenes", unit="scene", disable=not progress)
-    for c, start in enumerate(range(0, n_scenes, chunk)):
-        m = min(chunk, n_scenes - start)
-        g = torch.Generator().manual_seed(int(seed) * 1_000_003 + c)
-        scenes = sample_scenes(config, m, n_robots, g)
-        labels = labeler(scenes)
-        parts.append(
-            (pack_targets(scenes.targets), scenes.robots.to(torch.int16), labels.to(torch.int8))
-        )
-        bar.update(m)
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        futures = [pool.submit(_label_chunk, config, m, n_robots, cs, labeler) for m, cs in jobs]
+        for (m, _), fut in zip(jobs, futures, strict=True):
+            parts.append(fut.result())
+            bar.update(m)
     bar.close()
     if parts:
         t, r, y = (torch.cat(p) for p in zip(*parts, strict=True))
@@ -179,7 +193,7 @@ def load_or_generate(
     n_robots: int,
     seed: int = 0,
     cache_dir: str | os.PathLike | None = None,
-    chunk: int = 2000,
+    chunk: int = 1000,
     progress: bool = True,
 ) -> tuple[SceneDataset, Path | None, bool]:
     """Dataset for ``(config, n_scenes, n_robots, seed)``, from ``cache_dir`` when a valid file exists.
