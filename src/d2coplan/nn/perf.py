@@ -1,0 +1,29 @@
+"""CPU training speed switch that is not part of any module: keep freed memory in the heap."""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import sys
+
+_M_TRIM_THRESHOLD, _M_MMAP_MAX = -1, -4
+
+
+def keep_freed_memory(enable: bool = True) -> bool:
+    """Stop glibc from returning large blocks to the OS (``mallopt``); True where it applied.
+
+    PyTorch's CPU allocator has no cache, so every large activation of a training step is a fresh
+    ``mmap`` whose pages fault in on first touch; on a 2-core CPU that cost about a third of the
+    D2CoPlan step. Serving large blocks from the heap and never trimming it reuses those pages. The
+    process then keeps its peak memory. A process-wide setting: call it from an entry point.
+    """
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        mmap_max, trim = (0, 2**31 - 1) if enable else (65536, 128 * 1024)
+        return bool(libc.mallopt(_M_MMAP_MAX, mmap_max)) and bool(
+            libc.mallopt(_M_TRIM_THRESHOLD, trim)
+        )
+    except (OSError, AttributeError):
+        return False
