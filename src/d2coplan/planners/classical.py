@@ -21,9 +21,8 @@ class Expert:
         """One action per robot, long ``[B, N]``; ties to the lowest robot, then lowest action."""
         check_scenes(self.config, scenes)
         fp = footprints(self.config, scenes)
-        w = self.config.footprint_size
         out = [
-            greedy_assign(scenes.targets[i : i + self.chunk], fp[i : i + self.chunk], window=w)
+            greedy_assign(scenes.targets[i : i + self.chunk], fp[i : i + self.chunk])
             for i in range(0, max(1, scenes.batch_size[0]), self.chunk)
         ]
         return torch.cat(out) if out else torch.zeros(0, scenes.n_robots, dtype=torch.long)
@@ -56,7 +55,6 @@ class DecentralizedGreedy:
         ego = torch.arange(n).repeat(b)
         hood = hood.reshape(b * n, n)
         out = torch.empty(b * n, dtype=torch.long)
-        w = self.config.footprint_size
         values = initial_values(scenes.targets, fp)  # one table per scene, shared by its robots
         for s in range(0, b * n, self.chunk):
             e = min(s + self.chunk, b * n)
@@ -66,7 +64,6 @@ class DecentralizedGreedy:
                 fp[sc],
                 active=hood[s:e],
                 ego=ego[s:e],
-                window=w,
                 values=values[sc],
             )
             out[s:e] = acts.gather(1, ego[s:e, None]).squeeze(1)

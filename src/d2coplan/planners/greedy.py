@@ -23,15 +23,23 @@ def summed_area(x: torch.Tensor) -> torch.Tensor:
 
 def box_sums(sat: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
     """Sum inside inclusive boxes ``[P, M, 4]`` from a summed-area table ``[P, H+1, W+1]``: ``[P, M]``."""
-    p, m = boxes.shape[:2]
+    return _box_sums(sat, *boxes.unbind(-1))
+
+
+def _box_sums(
+    sat: torch.Tensor, r0: torch.Tensor, r1: torch.Tensor, c0: torch.Tensor, c1: torch.Tensor
+) -> torch.Tensor:
+    """:func:`box_sums` with the box corners given as four ``[P, M]`` tensors."""
+    p = sat.shape[0]
     w1 = sat.shape[-1]
     flat = sat.reshape(p, -1)
-    r0, r1, c0, c1 = boxes.unbind(-1)
-
-    def at(r: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
-        return flat.gather(1, r * w1 + c)
-
-    return at(r1 + 1, c1 + 1) - at(r0, c1 + 1) - at(r1 + 1, c0) + at(r0, c0)
+    r0w, r1w = r0 * w1, (r1 + 1) * w1
+    return (
+        flat.gather(1, r1w + c1 + 1)
+        - flat.gather(1, r0w + c1 + 1)
+        - flat.gather(1, r1w + c0)
+        + flat.gather(1, r0w + c0)
+    )
 
 
 def initial_values(targets: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
@@ -40,12 +48,25 @@ def initial_values(targets: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
     return box_sums(summed_area(targets), boxes.reshape(p, n * a, 4)).view(p, n, a)
 
 
+def _window_shapes(boxes: torch.Tensor) -> list[tuple[int, int]]:
+    """Window ``(rows, cols)`` that fits every tall box, and one that fits every wide box."""
+    h = boxes[..., 1] - boxes[..., 0] + 1
+    w = boxes[..., 3] - boxes[..., 2] + 1
+    tall = h >= w
+    shapes = []
+    for sel in (tall, ~tall):
+        if bool(sel.any()):
+            shapes.append((int(h[sel].max()), int(w[sel].max())))
+        else:
+            shapes.append((1, 1))
+    return shapes
+
+
 def greedy_assign(
     targets: torch.Tensor,
     boxes: torch.Tensor,
     active: torch.Tensor | None = None,
     ego: torch.Tensor | None = None,
-    window: int | None = None,
     values: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Greedy max-coverage assignment of one box per active robot, batched over P problems.
@@ -55,7 +76,6 @@ def greedy_assign(
         boxes: long ``[P, N, A, 4]`` inclusive candidate boxes ``(r0, r1, c0, c1)`` on the grid.
         active: bool ``[P, N]`` robots that take part (default all); others keep action 0.
         ego: long ``[P]``: stop a problem as soon as this robot is assigned (DG); default none.
-        window: largest box side (default: inferred from ``boxes``).
         values: float ``[P, N, A]`` targets inside each box, when already known (DG shares one
             table per scene across its sub-problems); computed from ``targets`` otherwise.
 
@@ -71,23 +91,21 @@ def greedy_assign(
         return actions
     if active is None:
         active = torch.ones(p, n, dtype=torch.bool, device=dev)
-    if window is None:
-        window = int(
-            torch.maximum(boxes[..., 1] - boxes[..., 0], boxes[..., 3] - boxes[..., 2]).max() + 1
-        )
-    w = window
     flat_boxes = boxes.reshape(p, n * a, 4)
     if values is None:
         values = initial_values(targets, boxes)
     values = values.masked_fill(~active[..., None], -1.0)
-    if g < w:
-        raise ValueError(f"grid {g} is smaller than the box window {w}")
-    # uncovered targets, flattened so that each pick reads and clears a w x w window with one
-    # gather and one scatter; windows are anchored inside the grid (grid >= w is validated)
-    uncovered = targets.reshape(p, g * g).clone()
-    ar = torch.arange(w, device=dev)
-    win_offsets = (ar[:, None] * g + ar[None, :]).reshape(-1)  # [w*w]
+    # A pick only changes the targets inside its own box: read and clear them through a small
+    # window (tall boxes and wide boxes each get a window of their own shape, anchored inside the
+    # grid) with one flat gather and one scatter, instead of touching the G x G map.
+    shapes = _window_shapes(boxes)
+    uncovered = targets.reshape(p * g * g).clone()
+    offsets = [
+        (torch.arange(wr, device=dev)[:, None] * g + torch.arange(wc, device=dev)).reshape(-1)
+        for wr, wc in shapes
+    ]
     live = torch.arange(p, device=dev)  # problems still in the working set, as output indices
+    slot = torch.arange(p, device=dev)  # each live problem's row in ``uncovered``
     finished = torch.zeros(p, dtype=torch.bool, device=dev)  # done, awaiting removal
     remaining = active.sum(1)
     for _ in range(n):
@@ -100,35 +118,22 @@ def greedy_assign(
         # every remaining value is 0 (or none left): remaining robots would all take action 0
         zero = best_val <= 0
         li = torch.arange(m, device=dev)
-        rows = live[~finished]
-        actions[rows, robot[~finished]] = torch.where(zero, 0, action)[~finished]
+        todo = ~finished
+        actions[live[todo], robot[todo]] = torch.where(zero, 0, action)[todo]
         values[li, robot] = -1
         remaining = remaining - 1
         done = zero | (remaining <= 0)
         if ego is not None:
             done |= robot == ego
         picked = flat_boxes[li, best]  # [L, 4]
-        r0, r1, c0, c1 = picked.unbind(-1)
-        a0, b0 = r0.clamp(max=g - w), c0.clamp(max=g - w)  # window anchor
-        flat_idx = (a0 * g + b0)[:, None] + win_offsets  # [L, w*w]
-        wr, wc = ar[None, :] + a0[:, None], ar[None, :] + b0[:, None]  # window rows / cols
-        inbox = ((wr >= r0[:, None]) & (wr <= r1[:, None]))[:, :, None] & (
-            (wc >= c0[:, None]) & (wc <= c1[:, None])
-        )[:, None, :]
-        inbox = inbox.view(m, w * w)
-        win = uncovered.gather(1, flat_idx)
-        newly = win & inbox
-        uncovered.scatter_(1, flat_idx, win & ~inbox)
-        # subtract the newly covered targets inside each candidate's intersection with the pick
-        local = summed_area(newly.view(m, w, w))
-        q = flat_boxes
-        ir0 = torch.maximum(q[..., 0], r0[:, None]) - a0[:, None]
-        ir1 = torch.minimum(q[..., 1], r1[:, None]) - a0[:, None]
-        ic0 = torch.maximum(q[..., 2], c0[:, None]) - b0[:, None]
-        ic1 = torch.minimum(q[..., 3], c1[:, None]) - b0[:, None]
-        hit = (ir0 <= ir1) & (ic0 <= ic1)
-        inter = torch.stack([ir0, ir1, ic0, ic1], dim=-1).clamp_(0, w - 1)
-        dec = box_sums(local, inter) * hit
+        tall = (picked[:, 1] - picked[:, 0]) >= (picked[:, 3] - picked[:, 2])
+        dec = torch.zeros(m, n * a, device=dev)
+        for sel, (wr, wc), off in zip((tall, ~tall), shapes, offsets, strict=True):
+            rows = sel.nonzero().squeeze(1)
+            if rows.numel():
+                dec[rows] = _cover_window(
+                    uncovered, slot[rows], picked[rows], flat_boxes[rows], g, wr, wc, off
+                )
         v = values.view(m, n * a)
         finished |= done
         # finished problems keep running on dummy values until removed; they write nothing
@@ -137,8 +142,50 @@ def greedy_assign(
         n_fin = int(finished.sum())
         if n_fin and 4 * n_fin >= m:
             keep = ~finished
-            live, values, uncovered = live[keep], values[keep], uncovered[keep]
+            live, values, slot = live[keep], values[keep], slot[keep]
             flat_boxes, remaining, finished = flat_boxes[keep], remaining[keep], finished[keep]
             if ego is not None:
                 ego = ego[keep]
     return actions
+
+
+def _cover_window(
+    uncovered: torch.Tensor,
+    slot: torch.Tensor,
+    picked: torch.Tensor,
+    cands: torch.Tensor,
+    g: int,
+    wr: int,
+    wc: int,
+    offsets: torch.Tensor,
+) -> torch.Tensor:
+    """Clear the picked boxes ``[K, 4]`` from ``uncovered`` (flat ``[P*G*G]``, in place) and return
+    how many of the newly covered targets fall in each candidate box ``cands [K, M, 4]``: ``[K, M]``."""
+    k = slot.numel()
+    r0, r1, c0, c1 = picked.unbind(-1)
+    a0, b0 = r0.clamp(max=g - wr), c0.clamp(max=g - wc)  # window anchor inside the grid
+    flat_idx = (slot * (g * g) + a0 * g + b0)[:, None] + offsets  # [K, wr*wc]
+    wrow = torch.arange(wr, device=slot.device)[None, :] + a0[:, None]
+    wcol = torch.arange(wc, device=slot.device)[None, :] + b0[:, None]
+    inbox = ((wrow >= r0[:, None]) & (wrow <= r1[:, None]))[:, :, None] & (
+        (wcol >= c0[:, None]) & (wcol <= c1[:, None])
+    )[:, None, :]
+    inbox = inbox.view(k, wr * wc)
+    win = uncovered[flat_idx]
+    newly = win & inbox
+    uncovered[flat_idx] = win & ~inbox
+    # newly covered targets inside each candidate's intersection with the pick
+    local = summed_area(newly.view(k, wr, wc))
+    ir0 = torch.maximum(cands[..., 0], r0[:, None]) - a0[:, None]
+    ir1 = torch.minimum(cands[..., 1], r1[:, None]) - a0[:, None]
+    ic0 = torch.maximum(cands[..., 2], c0[:, None]) - b0[:, None]
+    ic1 = torch.minimum(cands[..., 3], c1[:, None]) - b0[:, None]
+    hit = (ir0 <= ir1) & (ic0 <= ic1)
+    sums = _box_sums(
+        local,
+        ir0.clamp_(0, wr - 1),
+        ir1.clamp_(0, wr - 1),
+        ic0.clamp_(0, wc - 1),
+        ic1.clamp_(0, wc - 1),
+    )
+    return sums * hit

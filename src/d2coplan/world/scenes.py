@@ -54,30 +54,39 @@ def check_scenes(config: WorldConfig, scenes: Scenes) -> None:
         )
 
 
-def mixture_density(
+def mixture_weights(
     config: WorldConfig, n_scenes: int, generator: torch.Generator | None = None
 ) -> torch.Tensor:
-    """Sample SPEC's Gaussian-mixture categorical density over cells: float ``[B, G*G]``, rows sum to 1."""
+    """SPEC's Gaussian mixture over cells, shifted by its minimum: float ``[B, G*G]`` >= 0 (unnormalised)."""
     g, k_max = config.grid, config.max_components
     k = torch.randint(
         config.min_components, config.max_components + 1, (n_scenes,), generator=generator
     )
     active = torch.arange(k_max)[None, :] < k[:, None]  # [B, K]
-    mu = torch.rand(n_scenes, k_max, 2, generator=generator, dtype=torch.float32) * g
+    mu = torch.rand(n_scenes, k_max, 2, generator=generator) * g
     sig_idx = torch.randint(0, len(config.sigmas), (n_scenes, k_max), generator=generator)
     sigma = torch.tensor(config.sigmas, dtype=torch.float32)[sig_idx]  # [B, K]
     flip = torch.rand(n_scenes, k_max, generator=generator) < config.flip_prob
     sign = torch.where(flip, -1.0, 1.0) * active
     cells = torch.arange(g, dtype=torch.float32)
     # exp(-|x-mu|^2 / 2s^2) factorises over rows and cols, so the sum over bumps is one batched matmul
-    er = torch.exp(-((cells[None, None, :] - mu[..., 0:1]) ** 2) / (2 * sigma[..., None] ** 2))
-    ec = torch.exp(-((cells[None, None, :] - mu[..., 1:2]) ** 2) / (2 * sigma[..., None] ** 2))
-    dens = torch.einsum("bkr,bkc->brc", er * sign[..., None], ec).reshape(n_scenes, g * g)
-    dens = dens - dens.min(dim=1, keepdim=True).values
-    total = dens.sum(dim=1, keepdim=True)
-    flat = total <= 0  # a constant mixture: fall back to uniform
-    dens = torch.where(flat, torch.ones_like(dens), dens)
-    return (dens / dens.sum(dim=1, keepdim=True)).to(torch.float32)
+    inv = -0.5 / sigma[..., None] ** 2
+    er = torch.exp((cells - mu[..., 0:1]) ** 2 * inv)
+    ec = torch.exp((cells - mu[..., 1:2]) ** 2 * inv)
+    dens = torch.bmm((er * sign[..., None]).transpose(1, 2), ec).view(n_scenes, g * g)
+    dens -= dens.min(dim=1, keepdim=True).values
+    flat = dens.sum(dim=1) <= 0  # a constant mixture: fall back to uniform
+    if bool(flat.any()):
+        dens[flat] = 1.0
+    return dens
+
+
+def mixture_density(
+    config: WorldConfig, n_scenes: int, generator: torch.Generator | None = None
+) -> torch.Tensor:
+    """Sample SPEC's Gaussian-mixture categorical density over cells: float ``[B, G*G]``, rows sum to 1."""
+    w = mixture_weights(config, n_scenes, generator)
+    return w / w.sum(dim=1, keepdim=True)
 
 
 def sample_targets(
@@ -85,8 +94,8 @@ def sample_targets(
 ) -> torch.Tensor:
     """Draw ``density * G^2`` cells with replacement from the mixture: bool ``[B, G, G]`` occupancy."""
     g = config.grid
-    probs = mixture_density(config, n_scenes, generator)
-    idx = torch.multinomial(probs, config.n_target_draws, replacement=True, generator=generator)
+    weights = mixture_weights(config, n_scenes, generator)  # multinomial normalises itself
+    idx = torch.multinomial(weights, config.n_target_draws, replacement=True, generator=generator)
     occ = torch.zeros(n_scenes, g * g, dtype=torch.bool)
     occ.scatter_(1, idx, True)
     return occ.view(n_scenes, g, g)
