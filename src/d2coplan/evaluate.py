@@ -1,0 +1,48 @@
+"""Evaluate planners: ``python -m d2coplan.evaluate [evaluate=<kind>] [overrides]``.
+
+Dispatches on ``cfg.evaluate.kind`` to ``d2coplan.experiments.<kind>.run(cfg, output_dir)``
+(``scaling`` = the paper's Fig. 4/5; other engineers add ``rollout`` and ``dmp``). Everything is
+written under Hydra's run dir, plus ``evaluate.json`` with what the experiment returned.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+from .configs import config_dir, register_configs
+from .io import atomic_write_text
+
+log = logging.getLogger(__name__)
+register_configs()
+
+RESULT_FILE = "evaluate.json"
+
+
+def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
+    """Run the experiment ``cfg.evaluate.kind`` and write ``evaluate.json`` into ``output_dir``."""
+    from . import experiments
+    from .train import _jsonable
+
+    result = experiments.run(str(cfg.evaluate.kind), cfg, output_dir)
+    text = json.dumps(_jsonable(result), indent=2, sort_keys=True, default=str) + "\n"
+    atomic_write_text(text, Path(output_dir) / RESULT_FILE)
+    return result
+
+
+@hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="config")
+def main(cfg: DictConfig) -> None:
+    """Hydra entry point."""
+    output_dir = Path(HydraConfig.get().runtime.output_dir)
+    run(cfg, output_dir)
+    print(f"results: {output_dir}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,268 @@
+"""The Hydra config tree: every option composes, typos and wrong types fail, both build paths agree."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from hydra.errors import ConfigCompositionException
+from omegaconf import OmegaConf
+
+from d2coplan.configs import (
+    SCHEMA_OPTIONS,
+    WorldSchema,
+    config_dir,
+    d2coplan_kwargs,
+    register_configs,
+    train_options,
+    world_config,
+)
+from d2coplan.world import WorldConfig
+
+CONF = config_dir()
+PRIMARY = {p.stem for p in CONF.glob("*.yaml")}  # config.yaml and other primary configs
+register_configs()
+
+
+def _group_options() -> list[tuple[str, str]]:
+    """(group, option) for every YAML under a group folder of conf/ (hydra/ included)."""
+    out = []
+    for root, _, files in os.walk(CONF, followlinks=True):
+        for f in files:
+            rel = (Path(root) / f).relative_to(CONF)
+            if f.endswith(".yaml") and len(rel.parts) >= 2:
+                out.append(("/".join(rel.parts[:-1]), rel.stem))
+    return sorted(out)
+
+
+OPTIONS = _group_options()
+EXPERIMENTS = sorted(o for g, o in OPTIONS if g == "experiment")
+
+
+@pytest.fixture()
+def hydra_conf():
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(str(CONF), version_base="1.3"):
+        yield
+    GlobalHydra.instance().clear()
+
+
+def _compose(overrides=(), hydra_cfg=False):
+    return compose("config", overrides=list(overrides), return_hydra_config=hydra_cfg)
+
+
+def test_tree_has_the_required_options():
+    have = set(OPTIONS)
+    for need in [
+        ("world", "paper"),
+        ("planner", "gnn"),
+        ("planner", "expert"),
+        ("planner", "dg"),
+        ("planner", "random"),
+        ("mapper", "oracle"),
+        ("data", "small"),
+        ("data", "paper"),
+        ("train", "small"),
+        ("train", "paper"),
+        ("evaluate", "scaling"),
+        ("experiment", "paper"),
+        ("hydra/sweeper", "optuna_val"),
+        *[("planner/gnn/layer", k) for k in ("graph_filter", "tag", "gcn", "gat", "sage")],
+    ]:
+        assert need in have, f"missing conf/{need[0]}/{need[1]}.yaml"
+
+
+@pytest.mark.parametrize(("group", "option"), OPTIONS, ids=[f"{g}={o}" for g, o in OPTIONS])
+def test_every_option_composes(hydra_conf, group, option):
+    override = f"{group}={option}"
+    try:
+        cfg = _compose([override], hydra_cfg=group.startswith("hydra"))
+    except ConfigCompositionException as err:
+        # a group that only an experiment puts in the defaults list (e.g. report, under
+        # experiment=report) is composed in the context of the experiment that lists it
+        if "No match in the defaults list" not in str(err):
+            raise
+        for exp in EXPERIMENTS:
+            try:
+                cfg = _compose([f"experiment={exp}", override])
+                break
+            except ConfigCompositionException as err2:
+                if "No match in the defaults list" not in str(err2):
+                    raise
+        else:
+            raise
+    if group.startswith("hydra"):
+        return
+    OmegaConf.to_container(cfg, resolve=True)  # every interpolation resolves
+    top = group.split("/")[0]
+    if top in ("world", "planner", "data", "train", "evaluate", "mapper"):
+        assert top in cfg
+
+
+def test_defaults_list_is_the_table_of_contents(hydra_conf):
+    cfg = _compose()
+    assert cfg.planner.name == "gnn" and cfg.mapper.name == "oracle"
+    assert cfg.evaluate.kind == "scaling"
+    assert cfg.planner.gnn.layer._target_ == "d2coplan.nn.GraphFilter"
+    assert cfg.planner.gnn.layer._partial_ is True
+    assert {"seed", "device"} <= set(cfg)
+
+
+def test_user_commands_of_the_brief(hydra_conf):
+    cfg = _compose(
+        ["planner.gnn.k_hops=2", "planner.gnn.layer._target_=torch_geometric.nn.GATConv"]
+    )
+    assert cfg.planner.gnn.k_hops == 2
+    assert cfg.planner.gnn.layer._target_ == "torch_geometric.nn.GATConv"
+    cfg = _compose(["planner/gnn/layer=gat"])
+    assert cfg.planner.gnn.layer._target_ == "torch_geometric.nn.GATConv"
+    assert cfg.planner.gnn.layer.heads == 1
+
+
+def test_experiment_paper_sets_the_paper_scale(hydra_conf):
+    cfg = _compose(["experiment=paper"])
+    assert cfg.data.n_scenes == 40000 and cfg.train.epochs == 1500
+    assert cfg.train.batch_size == 64 and cfg.train.lr == pytest.approx(5e-3)
+    assert cfg.evaluate.trials == 1000
+
+
+def test_optuna_preset_minimises_the_returned_metric(hydra_conf):
+    cfg = _compose(["hydra/sweeper=optuna_val"], hydra_cfg=True)
+    sw = cfg.hydra.sweeper
+    assert "OptunaSweeper" in sw._target_
+    assert str(sw.direction) in ("minimize", "Direction.minimize")
+    assert "train.lr" in sw.params
+
+
+@pytest.mark.parametrize(
+    ("override", "key"),
+    [
+        ("world.gird=3", "gird"),
+        ("train.epoch=3", "epoch"),
+        ("planner.gnn.k_hop=2", "k_hop"),
+        ("evaluate.trails=3", "trails"),
+        ("data.n_scene=3", "n_scene"),
+    ],
+)
+def test_unknown_key_fails_naming_it(hydra_conf, override, key):
+    with pytest.raises(ConfigCompositionException) as err:
+        _compose([override])
+    text = f"{err.value} {err.value.__cause__}"
+    assert key in text
+
+
+@pytest.mark.parametrize(
+    ("override", "key"),
+    [
+        ("world.grid=abc", "world.grid"),
+        ("train.lr=fast", "train.lr"),
+        ("planner.gnn.features=[a,b]", "planner.gnn.features"),
+        ("evaluate.trials=many", "evaluate.trials"),
+        ("train.resume=maybe", "train.resume"),
+    ],
+)
+def test_wrong_type_fails_naming_the_key(hydra_conf, override, key):
+    with pytest.raises(ConfigCompositionException) as err:
+        _compose([override])
+    assert key in f"{err.value} {err.value.__cause__}"
+
+
+def test_world_schema_mirrors_world_config():
+    schema = {f.name: f for f in dataclasses.fields(WorldSchema)}
+    config = {f.name: f for f in dataclasses.fields(WorldConfig) if f.name != "extra"}
+    assert set(schema) == set(config)
+    plain = WorldConfig().to_dict()
+    assert OmegaConf.to_container(OmegaConf.structured(WorldSchema)) == plain
+
+
+def test_hydra_and_plain_constructor_give_the_same_world(hydra_conf):
+    assert world_config(_compose().world) == WorldConfig()
+    cfg = _compose(["world.comm_range=30", "world.sigmas=[10,20]", "world.graph_shift=symmetric"])
+    expected = WorldConfig(comm_range=30.0, sigmas=(10.0, 20.0), graph_shift="symmetric")
+    assert world_config(cfg.world) == expected
+    assert world_config(expected.to_dict()) == expected
+    with pytest.raises(TypeError, match="gird"):
+        world_config({**expected.to_dict(), "gird": 3})
+
+
+def test_train_options_follow_the_config(hydra_conf):
+    cfg = _compose(["train=paper", "seed=7"])
+    opts = train_options(cfg.train, seed=cfg.seed)
+    assert (opts.epochs, opts.lr, opts.weight_decay, opts.lr_min, opts.seed) == (
+        1500,
+        5e-3,
+        1e-5,
+        1e-6,
+        7,
+    )
+
+
+LAYERS = sorted(o for g, o in OPTIONS if g == "planner/gnn/layer")
+
+
+@pytest.mark.parametrize("layer", LAYERS)
+def test_every_layer_option_builds_a_working_d2coplan(hydra_conf, layer):
+    from d2coplan.data import scenes_to_batch
+    from d2coplan.nn import D2CoPlan
+    from d2coplan.world import sample_scenes
+
+    cfg = _compose(
+        [
+            f"planner/gnn/layer={layer}",
+            "planner.gnn.features=[8,4]",
+            "planner.encoder.channels=[2,2,2]",
+            "planner.gnn.k_hops=2",
+        ]
+    )
+    world = world_config(cfg.world)
+    kwargs = d2coplan_kwargs(cfg.planner, world)
+    model = D2CoPlan(**kwargs).eval()
+    scenes = sample_scenes(world, 2, 5, torch.Generator().manual_seed(0))
+    logits = model(scenes_to_batch(world, scenes))
+    assert logits.shape == (10, 5) and torch.isfinite(logits).all()
+
+
+OWNED = [
+    "config.yaml",
+    "world/paper.yaml",
+    "planner/gnn.yaml",
+    "planner/expert.yaml",
+    "planner/dg.yaml",
+    "planner/random.yaml",
+    "mapper/oracle.yaml",
+    "data/small.yaml",
+    "data/paper.yaml",
+    "train/small.yaml",
+    "train/paper.yaml",
+    "evaluate/scaling.yaml",
+    "experiment/paper.yaml",
+    "hydra/sweeper/optuna_val.yaml",
+    *[f"planner/gnn/layer/{k}.yaml" for k in ("graph_filter", "tag", "gcn", "gat", "sage")],
+]
+
+
+@pytest.mark.parametrize("name", OWNED)
+def test_every_key_has_a_comment(name):
+    key = re.compile(r"^\s*[\w./]+:\s*\S")  # a key with an inline value
+    block = re.compile(r"^\s*[\w./]+:\s*$")  # a key opening a block
+    lines = (CONF / name).read_text().splitlines()
+    for i, line in enumerate(lines):
+        if line.lstrip().startswith(("#", "- ")) or not line.strip():
+            continue
+        if key.match(line) or block.match(line):
+            if line.strip() == "defaults:":
+                continue
+            commented = "#" in line or (i > 0 and lines[i - 1].lstrip().startswith("#"))
+            assert commented, f"conf/{name}:{i + 1} has no comment: {line!r}"
+
+
+def test_schema_entries_are_not_user_options():
+    assert all(o not in SCHEMA_OPTIONS for _, o in OPTIONS)
+    assert "config" in PRIMARY
+    assert Path(CONF / "config.yaml").is_file()

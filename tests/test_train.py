@@ -1,0 +1,241 @@
+"""Training: the Trainer (best weights, bit-exact resume) and the real ``python -m d2coplan.train``."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+
+from d2coplan.configs import config_dir, register_configs
+from d2coplan.data import generate
+from d2coplan.training import TrainOptions, cross_entropy_loss, fit
+from d2coplan.world import WorldConfig
+
+register_configs()
+WORLD = WorldConfig(grid=40, step=8, sensing_range=3, comm_range=12.0)
+# a few seconds per run: a 40 x 40 world, 30 scenes of 6 robots, 1 epoch, the crop encoder
+TINY = [
+    "world.grid=40",
+    "world.step=8",
+    "world.sensing_range=3",
+    "world.comm_range=12",
+    "data.n_scenes=30",
+    "data.n_robots=6",
+    "train.epochs=1",
+    "train.batch_size=8",
+    "train.progress=false",
+    "planner.encoder.kind=crop",
+    "planner.gnn.features=[16,8]",
+]
+
+
+def _tiny_model():
+    from d2coplan.nn import D2CoPlan
+
+    torch.manual_seed(0)
+    return D2CoPlan(
+        grid=WORLD.grid,
+        encoder="full",
+        encoder_channels=(2, 2),
+        gnn_features=(16, 8),
+        step=WORLD.step,
+        sensing_range=WORLD.sensing_range,
+        dropout=0.3,
+        encoder_dropout=0.3,
+    )
+
+
+@pytest.fixture(scope="module")
+def tiny_data():
+    ds = generate(WORLD, 24, 5, seed=3, progress=False)
+    return ds, ds.split("train"), ds.split("val")
+
+
+def _fit(ds, tr, va, out, epochs=3, resume=False, callbacks=()):
+    model = _tiny_model()
+    opts = TrainOptions(epochs=epochs, lr=1e-2, seed=5, resume=resume, progress=False)
+    result = fit(
+        model,
+        cross_entropy_loss(model),
+        lambda g: ds.batches(tr, 4, shuffle=True, generator=g),
+        lambda: ds.batches(va, 4),
+        opts,
+        out,
+        callbacks=callbacks,
+    )
+    return model, result
+
+
+def _last_weights(out: Path) -> dict:
+    return torch.load(out / "last.pt", weights_only=True)["model"]
+
+
+def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny_data, tmp_path):
+    ds, tr, va = tiny_data
+    _, full = _fit(ds, tr, va, tmp_path / "a")
+
+    class Stop(Exception):
+        pass
+
+    def stop_after_2(epoch, record):
+        if epoch == 2:
+            raise Stop
+
+    with pytest.raises(Stop):
+        _fit(ds, tr, va, tmp_path / "b", callbacks=[stop_after_2])
+    assert torch.load(tmp_path / "b" / "last.pt", weights_only=True)["epoch"] == 2
+    _, resumed = _fit(ds, tr, va, tmp_path / "b", resume=True)
+    assert resumed.resumed_from == 2 and len(resumed.history) == 3
+
+    wa, wb = _last_weights(tmp_path / "a"), _last_weights(tmp_path / "b")
+    assert wa.keys() == wb.keys()
+    for k in wa:
+        assert torch.equal(wa[k], wb[k]), f"{k} differs after resume"
+    assert [h["val_loss"] for h in full.history] == [h["val_loss"] for h in resumed.history]
+    assert full.best_val_loss == resumed.best_val_loss
+    # and the run without resume really differs from one with another seed (the test can fail)
+    model_c = _tiny_model()
+    torch.manual_seed(0)
+    opts = TrainOptions(epochs=3, lr=1e-2, seed=6, progress=False)
+    fit(
+        model_c,
+        cross_entropy_loss(model_c),
+        lambda g: ds.batches(tr, 4, shuffle=True, generator=g),
+        lambda: ds.batches(va, 4),
+        opts,
+        tmp_path / "c",
+    )
+    wc = _last_weights(tmp_path / "c")
+    assert any(not torch.equal(wa[k], wc[k]) for k in wa)
+
+
+def test_fit_keeps_the_best_validation_weights(tiny_data, tmp_path):
+    ds, tr, va = tiny_data
+    model, result = _fit(ds, tr, va, tmp_path, epochs=3)
+    losses = [h["val_loss"] for h in result.history]
+    assert result.best_val_loss == min(losses)
+    assert result.best_epoch == 1 + losses.index(min(losses))
+    best = torch.load(result.best_path, weights_only=True)
+    assert best["epoch"] == result.best_epoch
+    for k, v in model.state_dict().items():
+        assert torch.equal(v, best["model"][k])
+    # lr follows the cosine schedule down towards lr_min
+    lrs = [h["lr"] for h in result.history]
+    assert lrs[0] == pytest.approx(1e-2) and lrs == sorted(lrs, reverse=True)
+    assert (tmp_path / "logs" / "scalars" / "val_loss.csv").is_file()
+
+
+def test_missing_logger_package_errors_clearly(tmp_path):
+    import importlib.util
+
+    from d2coplan.training import make_logger
+
+    if importlib.util.find_spec("wandb") is not None:
+        pytest.skip("wandb is installed")
+    with pytest.raises(ImportError, match="pip install wandb"):
+        make_logger("wandb", tmp_path)
+
+
+def _cmd(module: str, *overrides: str, cwd: Path) -> subprocess.CompletedProcess:
+    env = dict(os.environ, HYDRA_FULL_ERROR="1")
+    return subprocess.run(
+        [sys.executable, "-m", module, *overrides],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+REQUIRED = {
+    "val_loss",
+    "test_accuracy",
+    "coverage_ratio_vs_expert",
+    "dg_coverage_ratio_vs_expert",
+    "random_coverage_ratio_vs_expert",
+    "wall_time_s",
+    "scale",
+}
+
+
+def test_train_command_writes_metrics(tmp_path):
+    run = tmp_path / "run"
+    proc = _cmd(
+        "d2coplan.train",
+        *TINY,
+        f"data.cache_dir={tmp_path / 'cache'}",
+        f"hydra.run.dir={run}",
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert set(metrics) >= REQUIRED
+    assert math.isfinite(metrics["val_loss"]) and 0 < metrics["val_loss"] < 5
+    assert 0 <= metrics["test_accuracy"] <= 1
+    for k in ("coverage_ratio_vs_expert", "dg_coverage_ratio_vs_expert"):
+        assert 0.3 < metrics[k] < 1.2, (k, metrics[k])
+    assert 0.3 < metrics["random_coverage_ratio_vs_expert"] < metrics["dg_coverage_ratio_vs_expert"]
+    assert metrics["scale"]["n_scenes"] == 30 and metrics["scale"]["n_robots"] == 6
+    assert "coverage / Expert" in proc.stdout  # the result table
+    from d2coplan.nn import load_model
+
+    model, extra = load_model(metrics["checkpoint"])
+    assert extra["world_config"]["grid"] == 40 and model.grid == 40
+    assert (run / "best.pt").is_file() and (run / "last.pt").is_file()
+    # the cache lives where data.cache_dir says, not in Hydra's run dir
+    assert list((tmp_path / "cache").glob("*.pt"))
+
+
+def test_optuna_multirun_writes_one_dir_per_job_and_optimises_the_return(tmp_path):
+    import yaml
+
+    sweep = tmp_path / "sweep"
+    proc = _cmd(
+        "d2coplan.train",
+        "--multirun",
+        "hydra/sweeper=optuna_val",
+        "hydra.sweeper.n_trials=2",
+        "hydra.sweeper.sampler.seed=0",
+        *TINY,
+        f"data.cache_dir={tmp_path / 'cache'}",
+        f"hydra.sweep.dir={sweep}",
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    dirs = sorted(p for p in sweep.iterdir() if p.is_dir() and (p / "metrics.json").is_file())
+    assert [d.name for d in dirs] == ["0", "1"]
+    losses = []
+    for d in dirs:
+        metrics = json.loads((d / "metrics.json").read_text())
+        assert set(metrics) >= REQUIRED
+        losses.append(metrics["val_loss"])
+    best = yaml.safe_load((sweep / "optimization_results.yaml").read_text())
+    assert best["best_value"] == pytest.approx(min(losses))
+
+
+@pytest.fixture()
+def hydra_conf():
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(str(config_dir()), version_base="1.3"):
+        yield
+    GlobalHydra.instance().clear()
+
+
+def test_bad_planner_name_errors_listing_the_planners(hydra_conf, tmp_path):
+    from d2coplan.train import run
+
+    cfg = compose("config", overrides=["planner.name=gnnn", *TINY])
+    with pytest.raises(ValueError, match=r"allowed planners: \['gnn', 'expert', 'dg', 'random'\]"):
+        run(cfg, tmp_path)
+    cfg = compose("config", overrides=["planner=expert", *TINY[:2]])
+    with pytest.raises(ValueError, match="needs planner=gnn"):
+        run(cfg, tmp_path)
