@@ -355,7 +355,7 @@ def test_custom_layer_example_via_hydra(monkeypatch: pytest.MonkeyPatch) -> None
     from omegaconf import OmegaConf
 
     monkeypatch.syspath_prepend(str(EXAMPLE))
-    layer = instantiate(OmegaConf.load(EXAMPLE / "my_layer.yaml"))
+    layer = instantiate(OmegaConf.load(EXAMPLE / "conf/planner/gnn/layer/my_layer.yaml"))
     assert isinstance(layer, functools.partial)
     model = D2CoPlan(**SMALL_KW, layer=layer)
     assert type(model.gnn[0]).__name__ == "MyLayer" and model._takes_weight == [True, True]
