@@ -282,6 +282,9 @@ def format_table(metrics: dict[str, Any]) -> str:
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="config")
 def main(cfg: DictConfig) -> float:
     """Hydra entry point; returns the best validation loss (what an Optuna sweep minimises)."""
+    from .nn import keep_freed_memory
+
+    keep_freed_memory()  # reuse freed activation pages: ~1.6x faster CPU steps (benchmarks/train_step.py)
     output_dir = Path(HydraConfig.get().runtime.output_dir)
     metrics = run(cfg, output_dir)
     print(format_table(metrics), flush=True)

@@ -8,7 +8,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from ..paths import CONFIG_DIR
+from ..configs import config_dir
 from ..world import WorldConfig
 from .dataset import load_or_generate
 
@@ -22,7 +22,7 @@ def _size(path: Path) -> str:
     return f"{n} B"
 
 
-@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="generate")
+@hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="generate")
 def main(cfg: DictConfig) -> str:
     """Generate the dataset keyed by (world, n_scenes, n_robots, seed) and report where it lies."""
     world = WorldConfig.from_dict(OmegaConf.to_container(cfg.world, resolve=True))
