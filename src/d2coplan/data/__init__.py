@@ -9,8 +9,13 @@ from .dataset import (
     pack_targets,
     unpack_targets,
 )
+from .moving import MovingDataset, episodes_to_batch, generate_moving, load_or_generate_moving
 
 __all__ = [
+    "MovingDataset",
+    "episodes_to_batch",
+    "generate_moving",
+    "load_or_generate_moving",
     "SceneDataset",
     "cache_key",
     "generate",

@@ -17,6 +17,17 @@ from .geometry import (
     union_mask,
 )
 from .graph import adjacency, graph_shift, shift_operator, to_edge_index
+from .motion import (
+    Episodes,
+    move_targets,
+    observation_history,
+    reflect,
+    sample_episodes,
+    sample_velocities,
+    target_counts,
+    target_occupancy,
+    target_positions,
+)
 from .scenes import (
     Scenes,
     check_scenes,
@@ -28,6 +39,15 @@ from .scenes import (
 )
 
 __all__ = [
+    "Episodes",
+    "move_targets",
+    "observation_history",
+    "reflect",
+    "sample_episodes",
+    "sample_velocities",
+    "target_counts",
+    "target_occupancy",
+    "target_positions",
     "ACTION_DIRECTIONS",
     "ACTION_NAMES",
     "N_ACTIONS",

@@ -1,0 +1,243 @@
+"""Moving-target datasets: episode samples + Expert labels on the next-step truth, cached compactly.
+
+Stored per episode: packed occupancy of every step ``t = 0 .. H`` (uint8 ``[S, H+1, ceil(G^2/8)]``),
+robots int16 ``[S, N, 2]`` and Expert labels int8 ``[S, N]`` computed on the occupancy at ``t = H``.
+Robot histories ``[N, H, G, G]`` are rebuilt per batch, never stored. Caching mirrors
+:mod:`d2coplan.data.dataset`: a key over config, sizes, seed, chunking and format; a checksum over
+the payload; atomic writes; a missing, stale or corrupted file is regenerated.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from torch_geometric.data import Batch
+from tqdm.auto import tqdm
+
+from ..io import atomic_save
+from ..world import WorldConfig, local_map_masks
+from ..world.motion import Episodes, sample_episodes
+from .batch import graph_batch
+from .dataset import SPLITS, pack_targets, unpack_targets
+
+log = logging.getLogger(__name__)
+
+FORMAT_VERSION = 1
+
+
+def moving_config(config: WorldConfig) -> WorldConfig:
+    """``config`` with ``moving=True`` (the datasets here are always of moving targets)."""
+    return config if config.moving else dataclasses.replace(config, moving=True, extra={})
+
+
+@dataclass
+class MovingDataset:
+    """Compact labelled episodes (see module docstring); ``labels`` are Expert actions at ``t = H``."""
+
+    config: WorldConfig
+    occupancy: torch.Tensor  # uint8 [S, H+1, P]
+    robots: torch.Tensor  # int16 [S, N, 2]
+    labels: torch.Tensor  # int8 [S, N]
+    seed: int = 0
+
+    def __len__(self) -> int:
+        return self.robots.shape[0]
+
+    @property
+    def n_robots(self) -> int:
+        """Robots per scene N."""
+        return self.robots.shape[1]
+
+    def episodes(self, index: torch.Tensor | slice | None = None) -> Episodes:
+        """Materialise episodes ``index`` (all by default) as an :class:`Episodes` batch."""
+        index = slice(None) if index is None else index
+        robots = self.robots[index].long()
+        packed = self.occupancy[index]
+        s, h1 = packed.shape[:2]
+        occ = unpack_targets(packed.reshape(s * h1, -1), self.config.grid)
+        occ = occ.view(s, h1, self.config.grid, self.config.grid)
+        return Episodes(occupancy=occ, robots=robots, batch_size=[s])
+
+    def actions(self, index: torch.Tensor | slice | None = None) -> torch.Tensor:
+        """Expert actions on the next-step truth: long ``[S, N]``."""
+        index = slice(None) if index is None else index
+        return self.labels[index].long()
+
+    def split(self, name: str) -> torch.Tensor:
+        """Episode indices of ``train`` / ``val`` / ``test`` (60/20/20, contiguous, deterministic)."""
+        if name not in SPLITS:
+            raise ValueError(f"unknown split {name!r}; allowed: {list(SPLITS)}")
+        s = len(self)
+        n_train, n_val = int(round(0.6 * s)), int(round(0.2 * s))
+        bounds = {
+            "train": (0, n_train),
+            "val": (n_train, n_train + n_val),
+            "test": (n_train + n_val, s),
+        }
+        lo, hi = bounds[name]
+        return torch.arange(lo, hi)
+
+    def batches(
+        self,
+        index: torch.Tensor,
+        batch_size: int = 64,
+        shuffle: bool = False,
+        generator: torch.Generator | None = None,
+        device: torch.device | str = "cpu",
+    ) -> Iterator[Batch]:
+        """PyG batches over episodes ``index``; see :func:`episodes_to_batch` for the fields."""
+        if shuffle:
+            index = index[torch.randperm(len(index), generator=generator)]
+        for i in range(0, len(index), batch_size):
+            idx = index[i : i + batch_size]
+            b = episodes_to_batch(self.config, self.episodes(idx), self.actions(idx))
+            yield b.to(device) if str(device) != "cpu" else b
+
+
+def episodes_to_batch(
+    config: WorldConfig, episodes: Episodes, labels: torch.Tensor | None = None
+) -> Batch:
+    """PyG batch of B episodes, n = B * N nodes.
+
+    Fields: ``x`` float ``[n, H, G, G]`` (observation history), ``target_map`` float ``[n, 1, G, G]``
+    (next-step local map, occupancy), ``window`` bool ``[n, 1, G, G]`` (each robot's plus window),
+    ``y [n]`` (Expert labels, when given) and the graph fields of :func:`graph_batch`.
+    """
+    window = local_map_masks(config, episodes.robots)[:, :, None]  # [B, N, 1, G, G]
+    history = (window & episodes.occupancy[:, None, :-1]).float()
+    batch = graph_batch(config, episodes.robots, history, labels)
+    n = batch.x.shape[0]
+    g = config.grid
+    batch.window = window.reshape(n, 1, g, g)
+    batch.target_map = (window & episodes.occupancy[:, None, -1:]).reshape(n, 1, g, g).float()
+    return batch
+
+
+def moving_cache_key(
+    config: WorldConfig, n_scenes: int, n_robots: int, seed: int, chunk: int
+) -> str:
+    """Hex digest identifying a moving-target dataset (config, sizes, seed, chunking, format)."""
+    blob = json.dumps(
+        {
+            "kind": "moving",
+            "world": moving_config(config).to_dict(),
+            "n_scenes": n_scenes,
+            "n_robots": n_robots,
+            "seed": seed,
+            "chunk": chunk,
+            "version": FORMAT_VERSION,
+        },
+        sort_keys=True,
+    )
+    return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+def generate_moving(
+    config: WorldConfig,
+    n_scenes: int,
+    n_robots: int,
+    seed: int = 0,
+    chunk: int = 500,
+    progress: bool = True,
+) -> MovingDataset:
+    """Sample episodes and label them with the Expert on the next-step truth, ``chunk`` at a time
+    (chunk c seeded by ``(seed, c)``, so a dataset does not depend on what ran before)."""
+    from ..planners import Expert
+
+    if chunk < 1:
+        raise ValueError(f"chunk={chunk} is out of range; allowed: >= 1")
+    config = moving_config(config)
+    expert = Expert(config)
+    parts = []
+    bar = tqdm(total=n_scenes, desc="labelling episodes", unit="episode", disable=not progress)
+    for c, start in enumerate(range(0, n_scenes, chunk)):
+        m = min(chunk, n_scenes - start)
+        g = torch.Generator().manual_seed(int(seed) * 1_000_003 + c + 7_919)
+        ep = sample_episodes(config, m, n_robots, g)
+        labels = expert(ep.next_scenes)
+        h1 = ep.history_length + 1
+        packed = pack_targets(ep.occupancy.reshape(m * h1, config.grid, config.grid))
+        parts.append((packed.view(m, h1, -1), ep.robots.to(torch.int16), labels.to(torch.int8)))
+        bar.update(m)
+    bar.close()
+    t, r, y = (torch.cat(p) for p in zip(*parts, strict=True))
+    return MovingDataset(config, t, r, y, seed)
+
+
+def _payload_digest(*xs: torch.Tensor) -> str:
+    h = hashlib.sha256()
+    for x in xs:
+        h.update(x.contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+def _try_load(path: Path, key: str, config: WorldConfig, seed: int) -> MovingDataset | None:
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+        if blob.get("key") != key:
+            log.warning("cache file %s has another key; regenerating", path)
+            return None
+        t, r, y = blob["occupancy"], blob["robots"], blob["labels"]
+        if _payload_digest(t, r, y) != blob.get("sha256"):
+            log.warning("cache file %s is corrupted (checksum mismatch); regenerating", path)
+            return None
+        return MovingDataset(moving_config(config), t, r, y, seed)
+    except Exception as err:  # truncated or garbled file
+        log.warning("cache file %s could not be read (%s); regenerating", path, err)
+        return None
+
+
+def load_or_generate_moving(
+    config: WorldConfig,
+    n_scenes: int,
+    n_robots: int,
+    seed: int = 0,
+    cache_dir: str | os.PathLike | None = None,
+    chunk: int = 500,
+    progress: bool = True,
+) -> tuple[MovingDataset, Path | None, bool]:
+    """Moving-target dataset, from ``cache_dir`` when a valid file exists: ``(dataset, path, hit)``.
+
+    A missing, stale or corrupted file is regenerated and written atomically; ``cache_dir=None``
+    keeps everything in memory.
+    """
+    for name, v, low in (("n_scenes", n_scenes, 1), ("n_robots", n_robots, 1)):
+        if v < low:
+            raise ValueError(f"{name}={v} is out of range; allowed: >= {low}")
+    key = moving_cache_key(config, n_scenes, n_robots, seed, chunk)
+    path = None
+    if cache_dir is not None:
+        path = Path(cache_dir) / f"moving-n{n_robots}-s{n_scenes}-seed{seed}-{key}.pt"
+        if path.exists():
+            ds = _try_load(path, key, config, seed)
+            if ds is not None:
+                log.info("loaded cached moving dataset %s", path)
+                return ds, path, True
+    ds = generate_moving(config, n_scenes, n_robots, seed, chunk, progress)
+    if path is not None:
+        meta = {
+            "world": ds.config.to_dict(),
+            "n_scenes": n_scenes,
+            "n_robots": n_robots,
+            "seed": seed,
+        }
+        atomic_save(
+            {
+                "key": key,
+                "meta": meta,
+                "occupancy": ds.occupancy,
+                "robots": ds.robots,
+                "labels": ds.labels,
+                "sha256": _payload_digest(ds.occupancy, ds.robots, ds.labels),
+            },
+            path,
+        )
+    return ds, path, False

@@ -1,0 +1,218 @@
+"""Prediction and planning (the paper's Fig. 6 and Fig. 7): ``python -m d2coplan.evaluate experiment=dmp``.
+
+On one moving-target dataset (so every method is scored on the same test episodes) it runs the
+regimes of ``evaluate.regimes`` (default ``separate``, ``joint``, ``frozen``), each into
+``<run dir>/<regime>/`` with its own ``metrics.json``, and then draws
+
+* ``fig6_prediction_planning.png`` -- targets covered by Oracle + Expert, DMP + DG (the DMP of the
+  ``evaluate.dg_dmp_from`` regime, by default ``separate``: trained on the map loss, as in the
+  paper) and DMP + D2CoPlan (the ``frozen`` regime);
+* ``fig7_regimes.png`` -- DMP + D2CoPlan under each regime;
+
+plus ``results.md`` (a markdown table, also printed). ``separate`` and ``frozen`` share one
+planner pre-trained on ground-truth maps (``planner.checkpoint`` when set), so they differ only in
+how the DMP learns; ``joint`` trains its own planner from scratch.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from matplotlib.figure import Figure
+from omegaconf import DictConfig, OmegaConf
+
+from ..configs import config_dir
+from ..io import atomic_write_text
+from ..regimes import REGIMES, context_from_cfg, pretrain_planner, run_context
+
+log = logging.getLogger(__name__)
+
+COLORS = {
+    "oracle_expert": "#1f6fa8",
+    "dmp_dg": "#3a923a",
+    "dmp_d2coplan": "#d9a21b",
+    "separate": "#8c6bb1",
+    "joint": "#e34a33",
+    "frozen": "#d9a21b",
+}
+LABELS = {
+    "oracle_expert": "ORACLE + EXPERT",
+    "dmp_dg": "DMP + DG",
+    "dmp_d2coplan": "DMP + D2CoPLAN",
+    "separate": "separate",
+    "joint": "joint",
+    "frozen": "frozen",
+}
+
+
+@dataclass
+class DMPExperimentOptions:
+    """``evaluate`` node of ``conf/experiment/dmp.yaml``."""
+
+    kind: str = "dmp"
+    regimes: list[str] = field(default_factory=lambda: list(REGIMES))  # run in this order
+    dg_dmp_from: str = "separate"  # whose DMP feeds DG in Fig. 6
+    d2coplan_from: str = "frozen"  # whose DMP + D2CoPlan is shown in Fig. 6
+    data: dict | None = None  # the dataset of every regime (None: the frozen regime's)
+    pretrain: dict | None = None  # shared planner pre-training stage (None: the frozen regime's)
+    overrides: dict = field(default_factory=dict)  # per regime, merged onto conf/regime/<name>.yaml
+
+
+def _options(node: Any) -> DMPExperimentOptions:
+    d = OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else dict(node)
+    known = set(DMPExperimentOptions.__dataclass_fields__)
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise ValueError(
+            f"unknown key(s) {[f'evaluate.{k}' for k in unknown]}; allowed: {sorted(known)}"
+        )
+    opts = DMPExperimentOptions(**d)
+    bad = [r for r in opts.regimes if r not in REGIMES]
+    if bad or not opts.regimes:
+        raise ValueError(f"evaluate.regimes={opts.regimes}: allowed regimes are {list(REGIMES)}")
+    return opts
+
+
+def regime_cfg(cfg: DictConfig, name: str, opts: DMPExperimentOptions) -> DictConfig:
+    """``cfg`` with ``regime`` = ``conf/regime/<name>.yaml`` + the experiment's shared data and
+    pre-training stage + ``evaluate.overrides[name]``, interpolations resolved against ``cfg``."""
+    root = OmegaConf.create(OmegaConf.to_container(cfg, resolve=False))
+    OmegaConf.set_struct(root, False)
+    node = OmegaConf.load(config_dir() / "regime" / f"{name}.yaml")
+    shared = {}
+    if opts.data is not None:
+        shared["data"] = opts.data
+    if opts.pretrain is not None and "pretrain" in node:
+        shared["pretrain"] = opts.pretrain
+    node = OmegaConf.merge(node, shared, opts.overrides.get(name, {}))
+    root.regime = node
+    return root
+
+
+def _boxplot(ax, data: dict[str, list[float]], title: str) -> None:
+    names = list(data)
+    bp = ax.boxplot([data[k] for k in names], patch_artist=True)
+    for box, k in zip(bp["boxes"], names, strict=True):
+        box.set_facecolor(COLORS.get(k, "#777777"))
+    for med in bp["medians"]:
+        med.set_color("black")
+    ax.set_xticks(range(1, len(names) + 1))
+    ax.set_xticklabels([LABELS.get(k, k) for k in names])
+    ax.set_ylabel("Number of targets covered")
+    ax.set_title(title)
+    ax.grid(axis="y", alpha=0.4)
+
+
+def _save(fig: Figure, path: Path) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+
+
+def format_table(results: dict[str, dict[str, Any]]) -> str:
+    """Markdown table: one row per method (Oracle + Expert, then each regime's two compositions)."""
+    lines = [
+        "| method | regime | targets covered (mean) | / Oracle+Expert | map wCE | map IoU | train s |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    first = next(iter(results.values()))
+    lines.append(
+        f"| Oracle + Expert | - | {first['coverage_oracle_expert']:.1f} | 1.000 | - | - | - |"
+    )
+    for name, m in results.items():
+        t = m.get("timings", {}).get("regime_s", float("nan"))
+        for key, label in (("dmp_d2coplan", "DMP + D2CoPlan"), ("dmp_dg", "DMP + DG")):
+            lines.append(
+                f"| {label} | {name} | {m[f'coverage_{key}']:.1f} | {m[f'ratio_{key}']:.3f} | "
+                f"{m['map_weighted_ce']:.4f} | {m['map_iou']:.3f} | {t:.0f} |"
+            )
+        lines.append(
+            f"| Oracle + D2CoPlan | {name} | {m['coverage_oracle_d2coplan']:.1f} | "
+            f"{m['ratio_oracle_d2coplan']:.3f} | - | - | - |"
+        )
+    return "\n".join(lines)
+
+
+def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
+    """Run the regimes on one dataset, draw Fig. 6/7, write and print ``results.md``."""
+    output_dir = Path(output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    opts = _options(cfg.evaluate)
+    results: dict[str, dict[str, Any]] = {}
+    per_scene: dict[str, dict[str, list[float]]] = {}
+    shared_planner: torch.nn.Module | None = None
+    shared_pretrain: dict[str, Any] = {}
+    data = None
+    for name in opts.regimes:
+        # the same episodes for every regime (generated or loaded once)
+        ctx = context_from_cfg(regime_cfg(cfg, name, opts), output_dir / name, data=data)
+        data = ctx.data
+        if name in ("separate", "frozen"):
+            if shared_planner is None:
+                shared_planner = ctx.pretrained_planner  # planner.checkpoint
+            if shared_planner is None:
+                pre = dataclasses.replace(ctx, output_dir=output_dir, stages={}, timings={})
+                shared_planner = pretrain_planner(pre)
+                shared_pretrain = {**pre.stages["pretrain"], "seconds": pre.timings["pretrain_s"]}
+                log.info("shared planner pre-trained: %s", shared_pretrain)
+            ctx.pretrained_planner = copy.deepcopy(shared_planner)
+        metrics, _, per = run_context(ctx)
+        results[name], per_scene[name] = metrics, per
+        log.info("regime %s done", name)
+
+    fig6: dict[str, list[float]] = {
+        "oracle_expert": next(iter(per_scene.values()))["oracle_expert"]
+    }
+    if opts.dg_dmp_from in per_scene:
+        fig6["dmp_dg"] = per_scene[opts.dg_dmp_from]["dmp_dg"]
+    if opts.d2coplan_from in per_scene:
+        fig6["dmp_d2coplan"] = per_scene[opts.d2coplan_from]["dmp_d2coplan"]
+    fig = Figure(figsize=(6, 4))
+    _boxplot(fig.add_subplot(), fig6, "Prediction and planning (test episodes)")
+    _save(fig, output_dir / "fig6_prediction_planning.png")
+    fig = Figure(figsize=(6, 4))
+    _boxplot(
+        fig.add_subplot(),
+        {k: v["dmp_d2coplan"] for k, v in per_scene.items()},
+        "DMP + D2CoPlan by training regime",
+    )
+    _save(fig, output_dir / "fig7_regimes.png")
+
+    table = format_table(results)
+    atomic_write_text(table + "\n", output_dir / "results.md")
+    print(table, flush=True)
+    summary = {
+        "regimes": results,
+        "shared_pretrain": shared_pretrain,
+        "fig6": {k: float(torch.tensor(v, dtype=torch.float64).mean()) for k, v in fig6.items()},
+        "frozen_beats_separate_beats_joint": _ordered(results, ("frozen", "separate", "joint")),
+        "dmp_d2coplan_beats_dmp_dg": (
+            _mean(fig6["dmp_d2coplan"]) > _mean(fig6["dmp_dg"])
+            if "dmp_d2coplan" in fig6 and "dmp_dg" in fig6
+            else None
+        ),
+        "figures": [
+            str(output_dir / "fig6_prediction_planning.png"),
+            str(output_dir / "fig7_regimes.png"),
+        ],
+        "table": str(output_dir / "results.md"),
+    }
+    return summary
+
+
+def _mean(v: list[float]) -> float:
+    return float(torch.tensor(v, dtype=torch.float64).mean())
+
+
+def _ordered(results: dict[str, dict[str, Any]], order: tuple[str, ...]) -> bool | None:
+    if not all(k in results for k in order):
+        return None
+    vals = [results[k]["coverage_dmp_d2coplan"] for k in order]
+    return all(a > b for a, b in zip(vals, vals[1:], strict=False))

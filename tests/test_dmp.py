@@ -1,0 +1,125 @@
+"""The differentiable map predictor: shapes, crop == dense, the weighted loss, IoU, mappers."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from torch import nn
+
+from d2coplan.mappers import DMPMapper, MappedPlanner, OracleMapper
+from d2coplan.nn.dmp import DMP, map_iou, occupancy_probability, weighted_map_loss
+from d2coplan.planners import DecentralizedGreedy, Expert
+from d2coplan.world import WorldConfig, coverage, local_map_masks, local_maps
+from d2coplan.world.motion import sample_episodes
+
+CFG = WorldConfig(grid=40, sensing_range=3, step=8, comm_range=10.0, moving=True)
+WINDOW = CFG.step + CFG.sensing_range
+
+
+def test_dmp_keeps_map_size_and_layers() -> None:
+    m = DMP(in_channels=3)
+    convs = [c for c in m.net if isinstance(c, nn.Conv2d)]
+    assert [c.out_channels for c in convs] == [8, 16, 4, 2]
+    assert sum(isinstance(c, nn.ReLU) for c in m.net) == 3  # between layers, not after the logits
+    for g in (17, 40):
+        assert m(torch.rand(5, 3, g, g)).shape == (5, 2, g, g)
+    with pytest.raises(ValueError, match="end with 2"):
+        DMP(channels=(8, 4))
+    with pytest.raises(ValueError, match=r"\[n, 3, G, G\]"):
+        m(torch.rand(2, 1, 10, 10))
+
+
+def test_crop_equals_dense_inside_the_window_also_at_borders() -> None:
+    torch.manual_seed(0)
+    ep = sample_episodes(CFG, 3, 6, torch.Generator().manual_seed(0))
+    ep.robots[0, :4] = torch.tensor([[0, 0], [39, 39], [0, 20], [25, 39]])
+    n = 3 * 6
+    x = ep.history(CFG).reshape(n, 3, 40, 40)
+    win = local_map_masks(CFG, ep.robots).reshape(n, 1, 40, 40)
+    m = DMP(in_channels=3, window=WINDOW)
+    for p in m.parameters():  # non-zero biases, so that cropping errors would show
+        nn.init.normal_(p)
+    dense = m(x)
+    crop = m(x, ep.robots.reshape(n, 2))
+    assert torch.allclose(
+        occupancy_probability(dense, win), occupancy_probability(crop, win), atol=1e-6
+    )
+    with pytest.raises(ValueError, match="zero outside"):
+        m(torch.ones(n, 3, 40, 40), ep.robots.reshape(n, 2))
+
+
+def test_weighted_cross_entropy_by_hand() -> None:
+    # a 1 x 2 x 2 map: cells (free, occupied, occupied, free)
+    logits = torch.tensor([[[[2.0, 0.0], [1.0, -1.0]], [[0.0, 1.0], [3.0, 0.5]]]])
+    target = torch.tensor([[[[0.0, 1.0], [1.0, 0.0]]]])
+    z = logits[0].reshape(2, 4)
+    y = [0, 1, 1, 0]
+    w = [1.0, 10.0]
+    nll = [math.log(math.exp(z[0, c]) + math.exp(z[1, c])) - float(z[y[c], c]) for c in range(4)]
+    want = sum(w[y[c]] * nll[c] for c in range(4)) / sum(w[y[c]] for c in range(4))
+    got = weighted_map_loss(logits, target, weights=(1, 10))
+    assert got.item() == pytest.approx(want, rel=1e-6)
+    # unweighted, and restricted to a mask (only the first two cells)
+    assert weighted_map_loss(logits, target, (1, 1)).item() == pytest.approx(sum(nll) / 4, rel=1e-6)
+    mask = torch.tensor([[[[True, True], [False, False]]]])
+    want_m = (nll[0] + 10 * nll[1]) / 11
+    assert weighted_map_loss(logits, target, (1, 10), mask).item() == pytest.approx(
+        want_m, rel=1e-6
+    )
+
+
+def test_iou_counts() -> None:
+    prob = torch.tensor([[[[0.9, 0.6], [0.2, 0.7]]]])
+    target = torch.tensor([[[[1.0, 0.0], [1.0, 1.0]]]])
+    assert map_iou(prob, target) == (2, 4)
+    assert map_iou(prob, target, threshold=0.65) == (2, 3)
+    assert map_iou(prob, target, mask=torch.tensor([[[[True, False], [False, True]]]])) == (2, 2)
+
+
+class _PerfectDMP(nn.Module):
+    """Cheats: returns the next-step truth as logits (for testing the mapper plumbing)."""
+
+    def __init__(self, truth: torch.Tensor) -> None:
+        super().__init__()
+        self.truth = truth
+        self.w = nn.Parameter(torch.zeros(()))
+
+    def occupancy(self, x, window, pos=None):
+        return self.truth[: x.shape[0]] * window
+
+
+def test_oracle_and_dmp_mappers_compose_with_planners() -> None:
+    ep = sample_episodes(CFG, 4, 5, torch.Generator().manual_seed(1))
+    truth = local_maps(CFG, ep.next_scenes).reshape(20, 1, 40, 40)
+    expert = MappedPlanner(OracleMapper(CFG), Expert(CFG), CFG)
+    acts = expert(ep)
+    assert acts.shape == (4, 5) and torch.equal(acts, Expert(CFG)(ep.next_scenes))
+    # a DMP that predicts the truth makes DMP + DG exactly DG on the union of windows' truth
+    perfect = DMPMapper(_PerfectDMP(truth), CFG, threshold=0.5, chunk=1000)
+    belief = perfect.belief(ep)
+    assert torch.equal(belief.targets, local_maps(CFG, ep.next_scenes).bool().any(1))
+    dg = MappedPlanner(perfect, DecentralizedGreedy(CFG), CFG)(ep)
+    assert torch.equal(
+        coverage(CFG, ep.next_scenes, dg),
+        coverage(CFG, ep.next_scenes, DecentralizedGreedy(CFG)(ep.next_scenes)),
+    )
+    # a learned planner receives the DMP's probabilities as batch.x
+    seen = {}
+
+    class Probe(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.w = nn.Parameter(torch.zeros(()))
+
+        def forward(self, batch):
+            seen["x"] = batch.x
+            return torch.zeros(batch.x.shape[0], 5)
+
+    MappedPlanner(perfect, Probe(), CFG, batch_size=4)(ep)
+    assert torch.equal(seen["x"], truth)
+    # the real DMP's maps are probabilities, zero outside each robot's window
+    real = DMPMapper(DMP(window=WINDOW), CFG).maps(ep)
+    win = local_map_masks(CFG, ep.robots)[:, :, None]
+    assert real.shape == (4, 5, 1, 40, 40) and (real[~win] == 0).all() and (real[win] > 0).all()
