@@ -66,7 +66,7 @@ def test_corrupted_cache_is_regenerated(tmp_path: Path, damage: str) -> None:
     elif damage == "flip":
         # flip a byte inside the stored targets payload, keeping the archive readable
         blob = torch.load(p, weights_only=True)
-        blob["targets"][0, 0] ^= 0xFF
+        blob["tensors"]["targets"][0, 0] ^= 0xFF
         torch.save(blob, p)
         raw = bytearray(p.read_bytes())
     else:

@@ -143,7 +143,8 @@ def test_moving_dataset_cache_labels_and_batches(tmp_path: Path, caplog) -> None
     assert hit2 and torch.equal(ds2.occupancy, ds.occupancy)
     # corrupt one byte of the payload: detected and regenerated
     blob = torch.load(path, weights_only=True)
-    blob["labels"][0, 0] = (int(blob["labels"][0, 0]) + 1) % 5
+    labels = blob["tensors"]["labels"]
+    labels[0, 0] = (int(labels[0, 0]) + 1) % 5
     torch.save(blob, path)
     caplog.set_level("WARNING")
     ds3, _, hit3 = load_or_generate_moving(

@@ -10,9 +10,6 @@ the payload; atomic writes; a missing, stale or corrupted file is regenerated.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
-import logging
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -20,17 +17,12 @@ from pathlib import Path
 
 import torch
 from torch_geometric.data import Batch
-from tqdm.auto import tqdm
 
-from ..io import atomic_save
 from ..world import WorldConfig, local_map_masks
 from ..world.motion import Episodes, sample_episodes
 from .batch import graph_batch
+from .cache import check_sizes, digest_key, generate_chunks, load_or_build
 from .dataset import SPLITS, pack_targets, unpack_targets
-
-log = logging.getLogger(__name__)
-
-FORMAT_VERSION = 1
 
 
 def moving_config(config: WorldConfig) -> WorldConfig:
@@ -125,7 +117,7 @@ def moving_cache_key(
     config: WorldConfig, n_scenes: int, n_robots: int, seed: int, chunk: int
 ) -> str:
     """Hex digest identifying a moving-target dataset (config, sizes, seed, chunking, format)."""
-    blob = json.dumps(
+    return digest_key(
         {
             "kind": "moving",
             "world": moving_config(config).to_dict(),
@@ -133,11 +125,8 @@ def moving_cache_key(
             "n_robots": n_robots,
             "seed": seed,
             "chunk": chunk,
-            "version": FORMAT_VERSION,
-        },
-        sort_keys=True,
+        }
     )
-    return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
 def generate_moving(
@@ -152,47 +141,20 @@ def generate_moving(
     (chunk c seeded by ``(seed, c)``, so a dataset does not depend on what ran before)."""
     from ..planners import Expert
 
-    if chunk < 1:
-        raise ValueError(f"chunk={chunk} is out of range; allowed: >= 1")
     config = moving_config(config)
     expert = Expert(config)
-    parts = []
-    bar = tqdm(total=n_scenes, desc="labelling episodes", unit="episode", disable=not progress)
-    for c, start in enumerate(range(0, n_scenes, chunk)):
-        m = min(chunk, n_scenes - start)
-        g = torch.Generator().manual_seed(int(seed) * 1_000_003 + c + 7_919)
+
+    def make(m: int, g: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         ep = sample_episodes(config, m, n_robots, g)
         labels = expert(ep.next_scenes)
         h1 = ep.history_length + 1
         packed = pack_targets(ep.occupancy.reshape(m * h1, config.grid, config.grid))
-        parts.append((packed.view(m, h1, -1), ep.robots.to(torch.int16), labels.to(torch.int8)))
-        bar.update(m)
-    bar.close()
-    t, r, y = (torch.cat(p) for p in zip(*parts, strict=True))
+        return packed.view(m, h1, -1), ep.robots.to(torch.int16), labels.to(torch.int8)
+
+    t, r, y = generate_chunks(
+        n_scenes, chunk, seed, make, "labelling episodes", progress, salt=7_919
+    )
     return MovingDataset(config, t, r, y, seed)
-
-
-def _payload_digest(*xs: torch.Tensor) -> str:
-    h = hashlib.sha256()
-    for x in xs:
-        h.update(x.contiguous().numpy().tobytes())
-    return h.hexdigest()
-
-
-def _try_load(path: Path, key: str, config: WorldConfig, seed: int) -> MovingDataset | None:
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-        if blob.get("key") != key:
-            log.warning("cache file %s has another key; regenerating", path)
-            return None
-        t, r, y = blob["occupancy"], blob["robots"], blob["labels"]
-        if _payload_digest(t, r, y) != blob.get("sha256"):
-            log.warning("cache file %s is corrupted (checksum mismatch); regenerating", path)
-            return None
-        return MovingDataset(moving_config(config), t, r, y, seed)
-    except Exception as err:  # truncated or garbled file
-        log.warning("cache file %s could not be read (%s); regenerating", path, err)
-        return None
 
 
 def load_or_generate_moving(
@@ -209,35 +171,15 @@ def load_or_generate_moving(
     A missing, stale or corrupted file is regenerated and written atomically; ``cache_dir=None``
     keeps everything in memory.
     """
-    for name, v, low in (("n_scenes", n_scenes, 1), ("n_robots", n_robots, 1)):
-        if v < low:
-            raise ValueError(f"{name}={v} is out of range; allowed: >= {low}")
+    check_sizes(n_scenes, n_robots)
     key = moving_cache_key(config, n_scenes, n_robots, seed, chunk)
-    path = None
-    if cache_dir is not None:
-        path = Path(cache_dir) / f"moving-n{n_robots}-s{n_scenes}-seed{seed}-{key}.pt"
-        if path.exists():
-            ds = _try_load(path, key, config, seed)
-            if ds is not None:
-                log.info("loaded cached moving dataset %s", path)
-                return ds, path, True
-    ds = generate_moving(config, n_scenes, n_robots, seed, chunk, progress)
-    if path is not None:
-        meta = {
-            "world": ds.config.to_dict(),
-            "n_scenes": n_scenes,
-            "n_robots": n_robots,
-            "seed": seed,
-        }
-        atomic_save(
-            {
-                "key": key,
-                "meta": meta,
-                "occupancy": ds.occupancy,
-                "robots": ds.robots,
-                "labels": ds.labels,
-                "sha256": _payload_digest(ds.occupancy, ds.robots, ds.labels),
-            },
-            path,
-        )
-    return ds, path, False
+    world = moving_config(config)
+    meta = {"world": world.to_dict(), "n_scenes": n_scenes, "n_robots": n_robots, "seed": seed}
+
+    def build() -> dict[str, torch.Tensor]:
+        ds = generate_moving(config, n_scenes, n_robots, seed, chunk, progress)
+        return {"occupancy": ds.occupancy, "robots": ds.robots, "labels": ds.labels}
+
+    name = f"moving-n{n_robots}-s{n_scenes}-seed{seed}-{key}.pt"
+    t, path, hit = load_or_build(cache_dir, name, key, meta, build)
+    return MovingDataset(world, t["occupancy"], t["robots"], t["labels"], seed), path, hit
