@@ -50,16 +50,16 @@ def test_evaluate_command_writes_csv_png_and_markdown(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = list(csv.DictReader((run / "scaling.csv").open()))
     assert {(int(r["n_robots"]), r["planner"]) for r in rows} == {
-        (n, p) for n in (4, 6) for p in ("expert", "dg", "random", "d2coplan")
+        (n, p) for n in (4, 6) for p in ("expert", "dg", "random", "d2coplan", "expert_loop")
     }
     for r in rows:
         assert float(r["covered_q1"]) <= float(r["covered_median"]) <= float(r["covered_q3"])
         for conv in ("team_s", "per_robot_s", "paper_s"):
             assert float(r[conv]) > 0
-        if r["planner"] == "expert":
+        if r["planner"] in ("expert", "expert_loop"):
             assert float(r["ratio_vs_expert"]) == 1.0
     trials = list(csv.DictReader((run / "scaling_trials.csv").open()))
-    assert len(trials) == 2 * 4 * 3
+    assert len(trials) == 2 * 5 * 3
     for name in ("fig4_expert_scaling.png", "fig5_dg_scaling.png", "runtime_conventions.png"):
         assert (run / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     md = (run / "scaling.md").read_text()

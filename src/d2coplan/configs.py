@@ -131,7 +131,9 @@ class ScalingSchema:
     n_robots: list[int] = field(default_factory=lambda: [4, 6, 8, 10, 20, 30, 40, 50])
     trials: int = 20
     timing_trials: int = 5
-    planners: list[str] = field(default_factory=lambda: ["expert", "dg", "random", "d2coplan"])
+    planners: list[str] = field(
+        default_factory=lambda: ["expert", "dg", "random", "d2coplan", "expert_loop"]
+    )
     batch_size: int = 100
     seed: int = 1234
     train_if_missing: bool = True

@@ -11,8 +11,20 @@ from pathlib import Path
 
 from matplotlib.figure import Figure
 
-COLORS = {"expert": "#1f6fa8", "d2coplan": "#d9a21b", "dg": "#3a923a", "random": "#9a9a9a"}
-LABELS = {"expert": "EXPERT", "d2coplan": "D2CoPLAN", "dg": "DG", "random": "RANDOM"}
+COLORS = {
+    "expert": "#1f6fa8",
+    "d2coplan": "#d9a21b",
+    "dg": "#3a923a",
+    "random": "#9a9a9a",
+    "expert_loop": "#7b4ea3",
+}
+LABELS = {
+    "expert": "EXPERT",
+    "d2coplan": "D2CoPLAN",
+    "dg": "DG",
+    "random": "RANDOM",
+    "expert_loop": "EXPERT (loop)",
+}
 
 
 def _label(name: str) -> str:

@@ -39,7 +39,9 @@ from ..io import atomic_write_text
 
 log = logging.getLogger(__name__)
 
-PLANNERS = ("expert", "dg", "random", "d2coplan")
+#: ``expert_loop`` is the straightforward loop Expert (``planners.reference.expert_ref``, the paper's
+#: kind of implementation): the same actions as ``expert`` (tested), timed only.
+PLANNERS = ("expert", "dg", "random", "d2coplan", "expert_loop")
 CONVENTIONS = ("team_s", "per_robot_s", "paper_s")
 
 
@@ -108,7 +110,7 @@ def _timings(name: str, planner: Callable, world, scenes, n_trials: int) -> dict
         team.append(t)
         if name == "dg":
             per_robot.append(dg_slowest_robot_s(world, scene))
-        elif name == "expert":
+        elif name in ("expert", "expert_loop"):
             per_robot.append(t)
         else:
             per_robot.append(t / n)
@@ -146,6 +148,10 @@ def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
         "dg": DecentralizedGreedy(world),
         "random": RandomPlanner(world, seed=int(cfg.seed)),
     }
+    if "expert_loop" in names:
+        from ..planners.reference import expert_ref
+
+        planners["expert_loop"] = lambda scenes: expert_ref(world, scenes)
     checkpoint = None
     if "d2coplan" in names:
         planners["d2coplan"], checkpoint = learned_planner(cfg, output_dir, world)
@@ -162,7 +168,7 @@ def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
         for name in names:
             acts = (
                 expert_acts
-                if name == "expert"
+                if name in ("expert", "expert_loop")
                 else _in_batches(planners[name], scenes, int(ev.batch_size))
             )
             c = coverage(world, scenes, acts)
@@ -248,7 +254,11 @@ def write_outputs(output_dir, rows, trials, cov, times, ns, names, plotting) -> 
     )
     atomic_write_text(note + markdown_table(rows) + "\n", files["markdown"])
     figures = {
-        "fig4": ("fig4_expert_scaling.png", ["expert", "d2coplan"], "Expert vs D2CoPlan"),
+        "fig4": (
+            "fig4_expert_scaling.png",
+            [p for p in ("expert", "expert_loop", "d2coplan") if p in names],
+            "Expert vs D2CoPlan",
+        ),
         "fig5": ("fig5_dg_scaling.png", ["dg", "d2coplan"], "DG vs D2CoPlan"),
         "all": ("scaling_all.png", names, "all planners"),
     }
