@@ -7,7 +7,6 @@ written under Hydra's run dir, plus ``evaluate.json`` with what the experiment r
 
 from __future__ import annotations
 
-import json
 import logging
 from pathlib import Path
 from typing import Any
@@ -17,7 +16,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from .configs import config_dir, register_configs
-from .io import atomic_write_text
+from .io import atomic_write_json
 
 log = logging.getLogger(__name__)
 register_configs()
@@ -28,11 +27,9 @@ RESULT_FILE = "evaluate.json"
 def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
     """Run the experiment ``cfg.evaluate.kind`` and write ``evaluate.json`` into ``output_dir``."""
     from . import experiments
-    from .train import _jsonable
 
     result = experiments.run(str(cfg.evaluate.kind), cfg, output_dir)
-    text = json.dumps(_jsonable(result), indent=2, sort_keys=True, default=str) + "\n"
-    atomic_write_text(text, Path(output_dir) / RESULT_FILE)
+    atomic_write_json(result, Path(output_dir) / RESULT_FILE)
     return result
 
 

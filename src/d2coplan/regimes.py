@@ -33,7 +33,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .data.moving import MovingDataset, load_or_generate_moving, moving_config
-from .io import atomic_save, atomic_write_text
+from .io import atomic_save, atomic_write_json, atomic_write_text
 from .nn.dmp import DMP, DMPPlanner, map_iou, weighted_map_loss
 from .world import WorldConfig, coverage
 
@@ -577,9 +577,7 @@ def run_context(ctx: RegimeContext) -> tuple[dict[str, Any], Trained, dict[str, 
         "device": str(ctx.device),
     }
     out.update(save_trained(ctx, trained))
-    atomic_write_text(
-        json.dumps(_jsonable(out), indent=2, sort_keys=True) + "\n", ctx.output_dir / METRICS_FILE
-    )
+    atomic_write_json(out, ctx.output_dir / METRICS_FILE)
     atomic_write_text(json.dumps(per) + "\n", ctx.output_dir / PER_SCENE_FILE)
     return out, trained, per
 
@@ -604,17 +602,3 @@ def format_metrics(m: dict[str, Any]) -> str:
         "map_iou",
     )
     return ", ".join(f"{k}={m[k]:.4g}" for k in keys if isinstance(m.get(k), float | int))
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, torch.Tensor):
-        return x.tolist()
-    if isinstance(x, Path):
-        return str(x)
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x

@@ -12,7 +12,6 @@ With ``mapper`` other than ``oracle`` the run is handed to :func:`d2coplan.regim
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import time
@@ -33,7 +32,7 @@ from .configs import (
     train_options,
     world_config,
 )
-from .io import atomic_write_text
+from .io import atomic_write_json
 
 log = logging.getLogger(__name__)
 register_configs()
@@ -236,24 +235,10 @@ def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
     return metrics
 
 
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, torch.Tensor):
-        return x.tolist()
-    if isinstance(x, Path):
-        return str(x)
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
 def write_metrics(metrics: dict[str, Any], output_dir: str | Path) -> Path:
     """``metrics.json`` in ``output_dir`` (atomic)."""
     path = Path(output_dir) / METRICS_FILE
-    atomic_write_text(json.dumps(_jsonable(metrics), indent=2, sort_keys=True) + "\n", path)
+    atomic_write_json(metrics, path)
     return path
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch_geometric.data import Batch
 
 from ..world import Scenes, WorldConfig, sample_scenes
 from .batch import scenes_to_batch
@@ -29,15 +30,12 @@ def unpack_targets(packed: torch.Tensor, grid: int) -> torch.Tensor:
     return torch.from_numpy(bits.astype(bool)).view(-1, grid, grid)
 
 
-@dataclass
-class SceneDataset:
-    """Compact labelled scenes: packed targets ``[S, P]``, robots int16 ``[S, N, 2]``, labels int8 ``[S, N]``."""
+class LabelledSplits:
+    """What static and moving-target datasets share: robots int16 ``[S, N, 2]``, Expert labels int8
+    ``[S, N]``, the 60/20/20 splits and batching; subclasses say how ``index`` becomes a batch."""
 
-    config: WorldConfig
-    targets: torch.Tensor
     robots: torch.Tensor
     labels: torch.Tensor
-    seed: int = 0
 
     def __len__(self) -> int:
         return self.robots.shape[0]
@@ -46,13 +44,6 @@ class SceneDataset:
     def n_robots(self) -> int:
         """Robots per scene N."""
         return self.robots.shape[1]
-
-    def scenes(self, index: torch.Tensor | slice | None = None) -> Scenes:
-        """Materialise scenes ``index`` (all by default) as a :class:`Scenes` batch."""
-        index = slice(None) if index is None else index
-        robots = self.robots[index].long()
-        targets = unpack_targets(self.targets[index], self.config.grid)
-        return Scenes(targets=targets, robots=robots, batch_size=[robots.shape[0]])
 
     def actions(self, index: torch.Tensor | slice | None = None) -> torch.Tensor:
         """Expert actions of scenes ``index``: long ``[S, N]``."""
@@ -73,6 +64,10 @@ class SceneDataset:
         lo, hi = bounds[name]
         return torch.arange(lo, hi)
 
+    def batch(self, index: torch.Tensor) -> Batch:
+        """PyG batch of the scenes ``index``."""
+        raise NotImplementedError
+
     def batches(
         self,
         index: torch.Tensor,
@@ -80,14 +75,35 @@ class SceneDataset:
         shuffle: bool = False,
         generator: torch.Generator | None = None,
         device: torch.device | str = "cpu",
-    ) -> Iterator:
-        """Yield PyG batches (x = local maps, y = Expert actions) over scenes ``index``."""
+    ) -> Iterator[Batch]:
+        """Yield PyG batches of ``batch_size`` scenes over ``index`` (seeded shuffle optional)."""
         if shuffle:
             index = index[torch.randperm(len(index), generator=generator)]
         for i in range(0, len(index), batch_size):
-            idx = index[i : i + batch_size]
-            b = scenes_to_batch(self.config, self.scenes(idx), self.actions(idx))
+            b = self.batch(index[i : i + batch_size])
             yield b.to(device) if str(device) != "cpu" else b
+
+
+@dataclass
+class SceneDataset(LabelledSplits):
+    """Compact labelled scenes: packed targets ``[S, P]``, robots int16 ``[S, N, 2]``, labels int8 ``[S, N]``."""
+
+    config: WorldConfig
+    targets: torch.Tensor
+    robots: torch.Tensor
+    labels: torch.Tensor
+    seed: int = 0
+
+    def scenes(self, index: torch.Tensor | slice | None = None) -> Scenes:
+        """Materialise scenes ``index`` (all by default) as a :class:`Scenes` batch."""
+        index = slice(None) if index is None else index
+        robots = self.robots[index].long()
+        targets = unpack_targets(self.targets[index], self.config.grid)
+        return Scenes(targets=targets, robots=robots, batch_size=[robots.shape[0]])
+
+    def batch(self, index: torch.Tensor) -> Batch:
+        """x = local maps ``[n, 1, G, G]``, y = Expert actions, plus the graph (see scenes_to_batch)."""
+        return scenes_to_batch(self.config, self.scenes(index), self.actions(index))
 
 
 def cache_key(config: WorldConfig, n_scenes: int, n_robots: int, seed: int, chunk: int) -> str:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,7 +21,7 @@ from ..world import WorldConfig, local_map_masks
 from ..world.motion import Episodes, sample_episodes
 from .batch import graph_batch
 from .cache import check_sizes, digest_key, generate_chunks, load_or_build
-from .dataset import SPLITS, pack_targets, unpack_targets
+from .dataset import LabelledSplits, pack_targets, unpack_targets
 
 
 def moving_config(config: WorldConfig) -> WorldConfig:
@@ -31,7 +30,7 @@ def moving_config(config: WorldConfig) -> WorldConfig:
 
 
 @dataclass
-class MovingDataset:
+class MovingDataset(LabelledSplits):
     """Compact labelled episodes (see module docstring); ``labels`` are Expert actions at ``t = H``."""
 
     config: WorldConfig
@@ -39,14 +38,6 @@ class MovingDataset:
     robots: torch.Tensor  # int16 [S, N, 2]
     labels: torch.Tensor  # int8 [S, N]
     seed: int = 0
-
-    def __len__(self) -> int:
-        return self.robots.shape[0]
-
-    @property
-    def n_robots(self) -> int:
-        """Robots per scene N."""
-        return self.robots.shape[1]
 
     def episodes(self, index: torch.Tensor | slice | None = None) -> Episodes:
         """Materialise episodes ``index`` (all by default) as an :class:`Episodes` batch."""
@@ -58,40 +49,9 @@ class MovingDataset:
         occ = occ.view(s, h1, self.config.grid, self.config.grid)
         return Episodes(occupancy=occ, robots=robots, batch_size=[s])
 
-    def actions(self, index: torch.Tensor | slice | None = None) -> torch.Tensor:
-        """Expert actions on the next-step truth: long ``[S, N]``."""
-        index = slice(None) if index is None else index
-        return self.labels[index].long()
-
-    def split(self, name: str) -> torch.Tensor:
-        """Episode indices of ``train`` / ``val`` / ``test`` (60/20/20, contiguous, deterministic)."""
-        if name not in SPLITS:
-            raise ValueError(f"unknown split {name!r}; allowed: {list(SPLITS)}")
-        s = len(self)
-        n_train, n_val = int(round(0.6 * s)), int(round(0.2 * s))
-        bounds = {
-            "train": (0, n_train),
-            "val": (n_train, n_train + n_val),
-            "test": (n_train + n_val, s),
-        }
-        lo, hi = bounds[name]
-        return torch.arange(lo, hi)
-
-    def batches(
-        self,
-        index: torch.Tensor,
-        batch_size: int = 64,
-        shuffle: bool = False,
-        generator: torch.Generator | None = None,
-        device: torch.device | str = "cpu",
-    ) -> Iterator[Batch]:
-        """PyG batches over episodes ``index``; see :func:`episodes_to_batch` for the fields."""
-        if shuffle:
-            index = index[torch.randperm(len(index), generator=generator)]
-        for i in range(0, len(index), batch_size):
-            idx = index[i : i + batch_size]
-            b = episodes_to_batch(self.config, self.episodes(idx), self.actions(idx))
-            yield b.to(device) if str(device) != "cpu" else b
+    def batch(self, index: torch.Tensor) -> Batch:
+        """PyG batch of episodes ``index``; see :func:`episodes_to_batch` for the fields."""
+        return episodes_to_batch(self.config, self.episodes(index), self.actions(index))
 
 
 def episodes_to_batch(
