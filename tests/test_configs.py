@@ -9,8 +9,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
+from hydra import compose
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
@@ -43,14 +42,6 @@ def _group_options() -> list[tuple[str, str]]:
 
 OPTIONS = _group_options()
 EXPERIMENTS = sorted(o for g, o in OPTIONS if g == "experiment")
-
-
-@pytest.fixture()
-def hydra_conf():
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(str(CONF), version_base="1.3"):
-        yield
-    GlobalHydra.instance().clear()
 
 
 def _compose(overrides=(), hydra_cfg=False):

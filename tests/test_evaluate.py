@@ -9,10 +9,10 @@ import sys
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
+from hydra import compose
 
-from d2coplan.configs import config_dir, register_configs
+from conftest import TINY_TRAIN, TINY_WORLD
+from d2coplan.configs import register_configs
 from d2coplan.world import WorldConfig, sample_scenes
 
 register_configs()
@@ -21,21 +21,13 @@ register_configs()
 def test_evaluate_command_writes_csv_png_and_markdown(tmp_path):
     run = tmp_path / "eval"
     overrides = [
-        "world.grid=40",
-        "world.step=8",
-        "world.sensing_range=3",
-        "world.comm_range=12",
+        *TINY_WORLD,
         "evaluate.n_robots=[4,6]",
         "evaluate.trials=3",
         "evaluate.timing_trials=1",
         # no planner.checkpoint: a tiny D2CoPlan is trained first (evaluate.train_if_missing)
+        *TINY_TRAIN,
         "data.n_scenes=20",
-        "data.n_robots=6",
-        "train.epochs=1",
-        "train.batch_size=8",
-        "train.progress=false",
-        "planner.encoder.kind=crop",
-        "planner.gnn.features=[16,8]",
         f"data.cache_dir={tmp_path / 'cache'}",
         f"hydra.run.dir={run}",
     ]
@@ -66,14 +58,6 @@ def test_evaluate_command_writes_csv_png_and_markdown(tmp_path):
     assert "| 6 | d2coplan |" in md and "paper s" in md
     assert "| 4 | dg |" in proc.stdout  # the table is printed
     assert (run / "train" / "planner.pt").is_file() and (run / "evaluate.json").is_file()
-
-
-@pytest.fixture()
-def hydra_conf():
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(str(config_dir()), version_base="1.3"):
-        yield
-    GlobalHydra.instance().clear()
 
 
 def test_unknown_kind_and_planner_error_clearly(hydra_conf, tmp_path):

@@ -8,21 +8,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+from conftest import TINY_TRAIN, TINY_WORLD
+
 ROOT = Path(__file__).resolve().parents[1]
-TINY = [
-    "world.grid=40",
-    "world.step=8",
-    "world.sensing_range=3",
-    "world.comm_range=12",
-    "data.n_scenes=30",
-    "data.n_robots=6",
-    "train.epochs=1",
-    "train.batch_size=8",
-    "train.progress=false",
-    "planner.encoder.kind=crop",
-    "planner.gnn.features=[16,8]",
-    "train.eval_trials=6",
-]
+TINY = [*TINY_WORLD, *TINY_TRAIN, "train.eval_trials=6"]
 
 
 def _train(

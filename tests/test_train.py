@@ -11,10 +11,10 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
+from hydra import compose
 
-from d2coplan.configs import config_dir, register_configs
+from conftest import TINY_TRAIN, TINY_WORLD
+from d2coplan.configs import register_configs
 from d2coplan.data import generate
 from d2coplan.training import TrainOptions, cross_entropy_loss, fit
 from d2coplan.world import WorldConfig
@@ -22,19 +22,7 @@ from d2coplan.world import WorldConfig
 register_configs()
 WORLD = WorldConfig(grid=40, step=8, sensing_range=3, comm_range=12.0)
 # a few seconds per run: a 40 x 40 world, 30 scenes of 6 robots, 1 epoch, the crop encoder
-TINY = [
-    "world.grid=40",
-    "world.step=8",
-    "world.sensing_range=3",
-    "world.comm_range=12",
-    "data.n_scenes=30",
-    "data.n_robots=6",
-    "train.epochs=1",
-    "train.batch_size=8",
-    "train.progress=false",
-    "planner.encoder.kind=crop",
-    "planner.gnn.features=[16,8]",
-]
+TINY = [*TINY_WORLD, *TINY_TRAIN]
 
 
 def _tiny_model():
@@ -220,14 +208,6 @@ def test_optuna_multirun_writes_one_dir_per_job_and_optimises_the_return(tmp_pat
         losses.append(metrics["val_loss"])
     best = yaml.safe_load((sweep / "optimization_results.yaml").read_text())
     assert best["best_value"] == pytest.approx(min(losses))
-
-
-@pytest.fixture()
-def hydra_conf():
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(str(config_dir()), version_base="1.3"):
-        yield
-    GlobalHydra.instance().clear()
 
 
 def test_bad_planner_name_errors_listing_the_planners(hydra_conf, tmp_path):

@@ -1,0 +1,31 @@
+"""Shared fixtures and the tiny-scale overrides the command-line tests run with."""
+
+from __future__ import annotations
+
+import pytest
+from hydra import initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+
+from d2coplan.configs import config_dir
+
+#: a 40 x 40 world (footprint 23) that keeps every command-line test to a few seconds
+TINY_WORLD = ["world.grid=40", "world.step=8", "world.sensing_range=3", "world.comm_range=12"]
+#: a few seconds of training: 30 scenes of 6 robots, 1 epoch, the crop encoder, small GNN
+TINY_TRAIN = [
+    "data.n_scenes=30",
+    "data.n_robots=6",
+    "train.epochs=1",
+    "train.batch_size=8",
+    "train.progress=false",
+    "planner.encoder.kind=crop",
+    "planner.gnn.features=[16,8]",
+]
+
+
+@pytest.fixture()
+def hydra_conf():
+    """Hydra initialised on the project's conf/ for ``compose`` (cleared afterwards)."""
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(str(config_dir()), version_base="1.3"):
+        yield
+    GlobalHydra.instance().clear()
