@@ -9,6 +9,7 @@ defaults:
   - data: small  # labelled scenes (cached): small | paper
   - train: small  # optimiser and schedule: small | paper
   - evaluate: scaling  # what python -m d2coplan.evaluate runs (evaluate.kind)
+  - report: null  # scale of experiment=report: cpu | paper | tiny
   - optional experiment: null  # a preset that overrides any of the above (experiment=paper)
   - _self_
 

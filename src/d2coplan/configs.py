@@ -150,6 +150,7 @@ class Config:
     data: DataSchema = MISSING
     train: TrainSchema = MISSING
     evaluate: Any = MISSING
+    report: Any = None  # scale of experiment=report (conf/report): cpu | paper | tiny
     seed: int = 0
     device: str = "cpu"
 

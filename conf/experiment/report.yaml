@@ -1,0 +1,14 @@
+# @package _global_
+# One reproduction report: scaling (Fig. 4/5), Table I, Table II and the map predictor (Fig. 6/7),
+# each next to the paper's values, in REPORT.md + figures/ in the run dir.
+# Run: python -m d2coplan.evaluate experiment=report [report=cpu|paper|tiny] [evaluate.docs_dir=docs]
+# Options: d2coplan.experiments.report.ReportOptions / ScaleOptions (unknown keys raise).
+defaults:
+  - override /report: cpu  # the scale (conf/report/<name>.yaml): cpu | paper | tiny
+  - override /evaluate: null  # replace the default evaluate option (scaling) by the node below
+
+evaluate:
+  kind: report  # experiment module d2coplan.experiments.report
+  title: D2CoPlan reproduction report  # first line of REPORT.md
+  docs_dir: null  # also copy REPORT.md and figures/ into this folder (relative: launch dir), e.g. docs
+  cache_dir: null  # checkpoint cache root (null: data.cache_dir); planners in <root>/planners

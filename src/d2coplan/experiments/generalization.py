@@ -1,0 +1,414 @@
+"""The paper's Table I and Table II: D2CoPlan trained on one setting, tested on others.
+
+``python -m d2coplan.evaluate experiment=generalization_robots`` (Table I) and
+``experiment=generalization_density`` (Table II) are Hydra multiruns: each job of the sweep
+(``hydra.sweeper.params`` over ``data.n_robots`` or ``world.density``) trains its D2CoPlan, or
+reuses it from the checkpoint cache (:func:`d2coplan.reuse.train_or_reuse`), and evaluates one
+*row*: for every test value in ``evaluate.test`` it samples ``evaluate.trials`` scenes and records
+the mean over scenes of D2CoPlan coverage / Expert coverage (and DG's, for context). A job writes
+``row.json`` into its own folder; the :class:`GeneralizationTable` callback (``hydra.callbacks``)
+assembles every row of the sweep on ``on_multirun_end`` into ``table.md``, ``table.csv`` and
+``table.png`` (a heatmap, ours next to the paper's value) in the sweep dir and prints the table.
+
+The test scenes of a column depend only on ``evaluate.seed`` and the test value, so every row of a
+column is scored on the same scenes. Only the swept quantity changes between train and test: the
+grid, ranges and mixture stay those of ``cfg.world``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import logging
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from hydra.experimental.callback import Callback
+from omegaconf import DictConfig, OmegaConf
+
+from ..configs import resolve_path, world_config
+from ..io import atomic_write_text
+
+log = logging.getLogger(__name__)
+
+AXES = ("n_robots", "density")
+ROW_FILE = "row.json"
+BASELINES = ("dg", "random")
+
+PAPER: dict[str, dict[float, dict[float, float]]] = {
+    # Table I: train (row) x test (column) robots, % of Expert coverage
+    "n_robots": {
+        10: {10: 93.95, 20: 91.12, 30: 89.71},
+        20: {10: 94.38, 20: 93.17, 30: 92.60},
+        30: {10: 93.25, 20: 93.47, 30: 93.73},
+    },
+    # Table II: trained at 15 % target density, tested at 5 / 15 / 25 / 50 %
+    "density": {0.15: {0.05: 91.40, 0.15: 93.20, 0.25: 93.46, 0.5: 93.46}},
+}
+"""The paper's values (SPEC "Results to reproduce"), in percent."""
+
+
+@dataclass
+class GeneralizationOptions:
+    """``evaluate`` node of ``conf/experiment/generalization_*.yaml``."""
+
+    kind: str = "generalization"
+    axis: str = "n_robots"  # n_robots (Table I) | density (Table II): what train and test vary
+    test: list[float] = field(default_factory=lambda: [10, 20, 30])  # test values of the axis
+    trials: int = 100  # test scenes per cell (paper: 1000)
+    batch_size: int = 50  # scenes per planner call
+    seed: int = 4321  # seed of the test scenes (independent of training data and model)
+    baselines: list[str] = field(default_factory=lambda: ["dg"])  # also scored vs Expert
+    cache_dir: str | None = None  # checkpoint cache (null: <data.cache_dir>/planners)
+
+    def __post_init__(self) -> None:
+        if self.axis not in AXES:
+            raise ValueError(f"evaluate.axis={self.axis!r} is unknown; allowed: {list(AXES)}")
+        if not self.test:
+            raise ValueError("evaluate.test is empty; give at least one test value")
+        if self.trials < 1 or self.batch_size < 1:
+            raise ValueError("evaluate.trials and evaluate.batch_size must be >= 1")
+        bad = [b for b in self.baselines if b not in BASELINES]
+        if bad:
+            raise ValueError(f"evaluate.baselines has {bad}; allowed: {list(BASELINES)}")
+        cast = int if self.axis == "n_robots" else float
+        self.test = [cast(v) for v in self.test]
+
+
+def options(node: Any) -> GeneralizationOptions:
+    """:class:`GeneralizationOptions` from an ``evaluate`` node (unknown keys raise, naming them)."""
+    d = OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else dict(node)
+    known = set(GeneralizationOptions.__dataclass_fields__)
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise ValueError(
+            f"unknown key(s) {[f'evaluate.{k}' for k in unknown]}; allowed: {sorted(known)}"
+        )
+    return GeneralizationOptions(**d)
+
+
+def train_value(cfg: DictConfig, axis: str) -> float:
+    """The value of ``axis`` that the planner of ``cfg`` is trained on."""
+    return int(cfg.data.n_robots) if axis == "n_robots" else float(cfg.world.density)
+
+
+def _fmt(axis: str, v: float) -> str:
+    return f"{int(v)}" if axis == "n_robots" else f"{100 * float(v):g} %"
+
+
+def _test_generator(seed: int, axis: str, value: float) -> torch.Generator:
+    code = int(value) if axis == "n_robots" else 1_000 + round(float(value) * 10_000)
+    return torch.Generator().manual_seed(int(seed) * 1_000_003 + code)
+
+
+@torch.no_grad()
+def evaluate_cell(
+    planner: Any, world: Any, n_robots: int, opts: GeneralizationOptions, value: float
+) -> dict[str, Any]:
+    """Coverage of D2CoPlan (and baselines) relative to Expert on one test setting."""
+    from ..planners import DecentralizedGreedy, Expert, RandomPlanner
+    from ..world import coverage, sample_scenes
+
+    scenes = sample_scenes(
+        world, opts.trials, n_robots, _test_generator(opts.seed, opts.axis, value)
+    )
+    others = {
+        "dg": DecentralizedGreedy(world),
+        "random": RandomPlanner(world, seed=opts.seed),
+    }
+    planners = {"expert": Expert(world), "d2coplan": planner}
+    planners.update({b: others[b] for b in opts.baselines})
+    cov: dict[str, list[torch.Tensor]] = {k: [] for k in planners}
+    for i in range(0, opts.trials, opts.batch_size):
+        part = scenes[i : i + opts.batch_size]
+        for name, p in planners.items():
+            cov[name].append(coverage(world, part, p(part)).double())
+    c = {k: torch.cat(v) for k, v in cov.items()}
+    expert = c["expert"].clamp_min(1)
+    cell: dict[str, Any] = {
+        "test": value,
+        "n_robots": n_robots,
+        "density": float(world.density),
+        "trials": opts.trials,
+        "expert_mean": float(c["expert"].mean()),
+        "d2coplan_mean": float(c["d2coplan"].mean()),
+        "ratio": float((c["d2coplan"] / expert).mean()),
+        "ratio_std": float((c["d2coplan"] / expert).std()) if opts.trials > 1 else 0.0,
+    }
+    for b in opts.baselines:
+        cell[f"{b}_ratio"] = float((c[b] / expert).mean())
+    return cell
+
+
+def evaluate_row(
+    cfg: DictConfig, output_dir: str | Path, opts: GeneralizationOptions | None = None
+) -> dict[str, Any]:
+    """Train or reuse the planner of ``cfg``, score it on every test value, write ``row.json``."""
+    from ..planners.learned import LearnedPlanner
+    from ..reuse import train_or_reuse
+
+    t0 = time.perf_counter()
+    output_dir = Path(output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    opts = opts or options(cfg.evaluate)
+    trained_on = train_value(cfg, opts.axis)
+    reuse = train_or_reuse(cfg, cache_dir=opts.cache_dir)
+    log.info("%s", reuse.describe())
+    t_train = time.perf_counter() - t0
+    world = world_config(cfg.world)
+    cells = []
+    for value in opts.test:
+        if opts.axis == "n_robots":
+            test_world, n = world, int(value)
+        else:
+            test_world = world_config({**world.to_dict(), "density": float(value)})
+            n = int(cfg.data.n_robots)
+        planner = LearnedPlanner.from_checkpoint(reuse.checkpoint, world_config=test_world)
+        cells.append(evaluate_cell(planner, test_world, n, opts, value))
+        log.info("train %s -> test %s: %.4f", trained_on, value, cells[-1]["ratio"])
+    row = {
+        "axis": opts.axis,
+        "train": trained_on,
+        "cells": cells,
+        "reuse": reuse.to_dict(),
+        "train_metrics": {
+            k: reuse.metrics.get(k)
+            for k in ("val_loss", "test_accuracy", "coverage_ratio_vs_expert", "scale")
+        },
+        "options": asdict(opts),
+        "world": world.to_dict(),
+        "train_s": t_train,
+        "eval_s": time.perf_counter() - t0 - t_train,
+    }
+    atomic_write_text(
+        json.dumps(row, indent=2, sort_keys=True, default=str) + "\n", output_dir / ROW_FILE
+    )
+    return row
+
+
+def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
+    """One job of the sweep: the row of the planner that ``cfg`` trains (``evaluate.kind``)."""
+    row = evaluate_row(cfg, output_dir)
+    print(markdown_table([row]), flush=True)
+    return row
+
+
+# ---------------------------------------------------------------------------------------------
+# the table
+
+
+def collect_rows(folder: str | Path) -> list[dict[str, Any]]:
+    """Every ``row.json`` under ``folder`` (one per job), sorted by the training value."""
+    rows = [json.loads(p.read_text()) for p in sorted(Path(folder).rglob(ROW_FILE))]
+    axes = {r["axis"] for r in rows}
+    if len(axes) > 1:
+        raise ValueError(f"rows under {folder} mix axes {sorted(axes)}")
+    return sorted(rows, key=lambda r: float(r["train"]))
+
+
+def _columns(rows: list[dict[str, Any]]) -> list[float]:
+    cols: list[float] = []
+    for r in rows:
+        for c in r["cells"]:
+            if c["test"] not in cols:
+                cols.append(c["test"])
+    return sorted(cols)
+
+
+def _cell(row: dict[str, Any], test: float, key: str = "ratio") -> float | None:
+    for c in row["cells"]:
+        if float(c["test"]) == float(test):
+            return c.get(key)
+    return None
+
+
+def paper_value(axis: str, train: float, test: float) -> float | None:
+    """The paper's percentage for (train, test), or ``None`` when the paper has no such cell."""
+    for tr, cols in PAPER.get(axis, {}).items():
+        if abs(float(tr) - float(train)) < 1e-9:
+            for te, v in cols.items():
+                if abs(float(te) - float(test)) < 1e-9:
+                    return v
+    return None
+
+
+def grid_values(rows: list[dict[str, Any]], key: str = "ratio") -> list[list[float | None]]:
+    """``[train row][test column]`` matrix of ``key`` (``ratio``: D2CoPlan / Expert)."""
+    cols = _columns(rows)
+    return [[_cell(r, t, key) for t in cols] for r in rows]
+
+
+def markdown_table(rows: list[dict[str, Any]], with_paper: bool = True) -> str:
+    """Train (rows) x test (columns), ``ours % (paper %)`` of Expert coverage."""
+    if not rows:
+        return "(no rows)"
+    axis = rows[0]["axis"]
+    cols = _columns(rows)
+    name = "robots" if axis == "n_robots" else "density"
+    head = f"| train \\ test {name} | " + " | ".join(_fmt(axis, c) for c in cols) + " |"
+    lines = [head, "|---" * (len(cols) + 1) + "|"]
+    for r in rows:
+        cells = []
+        for t in cols:
+            v = _cell(r, t)
+            p = paper_value(axis, r["train"], t) if with_paper else None
+            s = "-" if v is None else f"{100 * v:.2f}"
+            if p is not None:
+                s += f" ({p:.2f})"
+            cells.append(s)
+        lines.append(f"| {_fmt(axis, r['train'])} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def baseline_table(rows: list[dict[str, Any]], baseline: str = "dg") -> str:
+    """Same layout as :func:`markdown_table` for a baseline's ratio (no paper values)."""
+    if not rows or not any(f"{baseline}_ratio" in c for r in rows for c in r["cells"]):
+        return ""
+    axis = rows[0]["axis"]
+    cols = _columns(rows)
+    lines = ["| test | " + " | ".join(_fmt(axis, c) for c in cols) + " |"]
+    lines.append("|---" * (len(cols) + 1) + "|")
+    # a baseline is not trained, so one row: the first row that has it
+    r = next(r for r in rows if any(f"{baseline}_ratio" in c for c in r["cells"]))
+    vals = [_cell(r, t, f"{baseline}_ratio") for t in cols]
+    lines.append(
+        f"| {baseline.upper()} / Expert | "
+        + " | ".join("-" if v is None else f"{100 * v:.2f}" for v in vals)
+        + " |"
+    )
+    return "\n".join(lines)
+
+
+def csv_text(rows: list[dict[str, Any]]) -> str:
+    """One line per cell: train, test, ours, paper, Expert and D2CoPlan mean coverage, trials."""
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(
+        ["axis", "train", "test", "ratio", "paper_percent", "dg_ratio", "expert_mean",
+         "d2coplan_mean", "trials"]
+    )  # fmt: skip
+    for r in rows:
+        for c in sorted(r["cells"], key=lambda c: float(c["test"])):
+            w.writerow(
+                [r["axis"], r["train"], c["test"], f"{c['ratio']:.6f}",
+                 paper_value(r["axis"], r["train"], c["test"]), c.get("dg_ratio"),
+                 f"{c['expert_mean']:.3f}", f"{c['d2coplan_mean']:.3f}", c["trials"]]
+            )  # fmt: skip
+    return buf.getvalue()
+
+
+def heatmap(rows: list[dict[str, Any]], path: str | Path, title: str = "") -> Path:
+    """PNG heatmap of ours (% of Expert); each cell also shows the paper's value."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    axis = rows[0]["axis"]
+    cols = _columns(rows)
+    vals = [[float("nan") if v is None else 100 * v for v in r] for r in grid_values(rows)]
+    fig = Figure(figsize=(1.6 * len(cols) + 2.2, 1.0 * len(rows) + 1.6))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    im = ax.imshow(vals, cmap="viridis", vmin=min(80.0, *(v for r in vals for v in r if v == v)),
+                   vmax=100.0, aspect="auto")  # fmt: skip
+    for i, r in enumerate(rows):
+        for j, t in enumerate(cols):
+            v = vals[i][j]
+            p = paper_value(axis, r["train"], t)
+            text = "-" if v != v else f"{v:.1f}"
+            if p is not None:
+                text += f"\n(paper {p:.1f})"
+            ax.text(j, i, text, ha="center", va="center", color="white", fontsize=9)
+    ax.set_xticks(range(len(cols)), [_fmt(axis, c) for c in cols])
+    ax.set_yticks(range(len(rows)), [_fmt(axis, r["train"]) for r in rows])
+    name = "robots" if axis == "n_robots" else "target density"
+    ax.set_xlabel(f"test {name}")
+    ax.set_ylabel(f"train {name}")
+    ax.set_title(title or f"D2CoPlan coverage, % of Expert (train x test {name})")
+    fig.colorbar(im, ax=ax, label="% of Expert")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    return path
+
+
+def write_table(
+    rows: list[dict[str, Any]], output_dir: str | Path, title: str = ""
+) -> dict[str, Any]:
+    """``table.md``, ``table.csv``, ``table.png`` (and ``table.json``) in ``output_dir``."""
+    output_dir = Path(output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    if not rows:
+        raise ValueError(f"no {ROW_FILE} found for the table in {output_dir}")
+    axis = rows[0]["axis"]
+    md = markdown_table(rows)
+    dg = baseline_table(rows, "dg")
+    trials = sorted({c["trials"] for r in rows for c in r["cells"]})
+    body = (
+        f"# {title or 'Generalization'}\n\n"
+        f"Cell: mean over {trials} test scenes of D2CoPlan coverage / Expert coverage, in %; "
+        "the paper's value in parentheses.\n\n"
+        f"{md}\n"
+    )
+    if dg:
+        body += f"\nDG on the same test scenes (not trained):\n\n{dg}\n"
+    files = {
+        "markdown": output_dir / "table.md",
+        "csv": output_dir / "table.csv",
+        "json": output_dir / "table.json",
+    }
+    atomic_write_text(body, files["markdown"])
+    atomic_write_text(csv_text(rows), files["csv"])
+    summary = {
+        "axis": axis,
+        "train": [r["train"] for r in rows],
+        "test": _columns(rows),
+        "ratio": grid_values(rows),
+        "dg_ratio": grid_values(rows, "dg_ratio"),
+        "reuse": [r["reuse"] for r in rows],
+    }
+    atomic_write_text(json.dumps(summary, indent=2, default=str) + "\n", files["json"])
+    files["png"] = heatmap(rows, output_dir / "table.png", title)
+    return {"markdown": md, "dg_markdown": dg, "files": {k: str(v) for k, v in files.items()},
+            **summary}  # fmt: skip
+
+
+class GeneralizationTable(Callback):
+    """Hydra callback: assemble the rows of a sweep into one table when the multirun ends."""
+
+    def __init__(self, title: str = "") -> None:
+        self.title = title
+
+    def _assemble(self, folder: Path) -> None:
+        rows = collect_rows(folder)
+        if not rows:
+            log.error("no %s under %s: every job failed?", ROW_FILE, folder)
+            return
+        out = write_table(rows, folder, self.title)
+        print(f"\n{self.title}\n{out['markdown']}\n", flush=True)
+        if out["dg_markdown"]:
+            print(out["dg_markdown"], flush=True)
+        print(f"table: {out['files']['markdown']} {out['files']['png']}", flush=True)
+
+    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
+        """Read every job's ``row.json`` under ``hydra.sweep.dir`` and write the table there."""
+        self._assemble(resolve_path(str(config.hydra.sweep.dir)))
+
+    def on_run_end(self, config: DictConfig, **kwargs: Any) -> None:
+        """A single run (``hydra.mode=RUN``): the one-row table in the run dir."""
+        self._assemble(Path(str(config.hydra.runtime.output_dir)))
+
+
+__all__ = [
+    "PAPER",
+    "GeneralizationOptions",
+    "GeneralizationTable",
+    "collect_rows",
+    "evaluate_row",
+    "markdown_table",
+    "run",
+    "write_table",
+]
