@@ -432,3 +432,16 @@ def test_shift_operator_batch_matches_dense_filter() -> None:
         rtol=1e-5,
         atol=1e-6,
     )
+
+
+def test_layer_with_wrong_output_width_errors_clearly() -> None:
+    from torch_geometric.nn import GATConv
+
+    _, batch = batch_of(SMALL, 2, 4, seed=0)
+    model = D2CoPlan(**SMALL_KW, layer=functools.partial(GATConv, heads=2))
+    with pytest.raises(
+        ValueError, match=r"returned \d+ features, expected out_channels=.*concat=False"
+    ):
+        model(batch)
+    ok = D2CoPlan(**SMALL_KW, layer=functools.partial(GATConv, heads=2, concat=False))
+    assert ok(batch).shape == (8, 5)

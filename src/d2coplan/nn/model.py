@@ -90,6 +90,7 @@ class D2CoPlan(nn.Module):
             for i in range(len(sizes) - 1)
         )
         self._takes_weight = [accepts(g.forward, "edge_weight") for g in self.gnn]
+        self._widths = sizes[1:]
         self.head = ActionHead(sizes[-1], n_actions, head_hidden)
         self.reset_parameters()
 
@@ -113,8 +114,16 @@ class D2CoPlan(nn.Module):
         h = self.encoder(batch.x, pos)
         edge_index = batch.edge_index
         edge_weight = getattr(batch, "edge_weight", None)
-        for layer, takes_weight in zip(self.gnn, self._takes_weight, strict=True):
+        for layer, takes_weight, width in zip(
+            self.gnn, self._takes_weight, self._widths, strict=True
+        ):
             h = layer(h, edge_index, edge_weight) if takes_weight else layer(h, edge_index)
+            if h.shape[-1] != width:
+                raise ValueError(
+                    f"graph layer {layer} returned {h.shape[-1]} features, expected "
+                    f"out_channels={width}; layers must output exactly out_channels (for GATConv "
+                    "with heads > 1 set concat=False)"
+                )
             h = F.relu(h)
         return h
 
