@@ -205,6 +205,9 @@ def test_design_card_command_writes_metrics(tmp_path: Path) -> None:
     assert metrics["regime"] == "frozen"
     assert {"coverage_dmp_d2coplan", "ratio_dmp_dg", "map_iou"} <= set(metrics)
     assert (tmp_path / "cache").is_dir()
+    # the printed table carries the regime's headline numbers, not only the validation loss
+    assert "| DMP + D2CoPlan / Oracle + Expert |" in proc.stdout
+    assert "| map IoU (test) |" in proc.stdout
 
 
 def test_experiment_config_composes() -> None:

@@ -251,6 +251,14 @@ def format_table(metrics: dict[str, Any]) -> str:
         ("dg_coverage_ratio_vs_expert", "DG coverage / Expert"),
         ("random_coverage_ratio_vs_expert", "Random coverage / Expert"),
         ("expert_coverage_mean", "Expert targets covered (mean)"),
+        # map-predictor regimes (mapper=dmp)
+        ("coverage_oracle_expert", "Oracle + Expert targets covered (mean)"),
+        ("coverage_dmp_d2coplan", "DMP + D2CoPlan targets covered (mean)"),
+        ("coverage_dmp_dg", "DMP + DG targets covered (mean)"),
+        ("ratio_dmp_d2coplan", "DMP + D2CoPlan / Oracle + Expert"),
+        ("ratio_dmp_dg", "DMP + DG / Oracle + Expert"),
+        ("map_weighted_ce", "map weighted cross-entropy (test)"),
+        ("map_iou", "map IoU (test)"),
         ("wall_time_s", "wall time (s)"),
     ]
     lines = ["| metric | value |", "|---|---|"]
