@@ -15,6 +15,7 @@ keyword arguments of :class:`~d2coplan.nn.D2CoPlan`.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -170,17 +171,30 @@ SCHEMA_OPTIONS = {"scaling_schema"}
 # building objects from config nodes (with or without Hydra)
 
 
-def _plain(node: Any) -> dict:
+def plain_dict(node: Any) -> dict:
+    """A config node (DictConfig, mapping or None) as a plain, resolved ``dict``."""
+    if node is None:
+        return {}
     if isinstance(node, DictConfig):
         return OmegaConf.to_container(node, resolve=True)  # type: ignore[return-value]
     return dict(node)
+
+
+def check_keys(d: dict, cls: type, where: str) -> None:
+    """Raise ``ValueError`` naming ``where.key`` for every key of ``d`` that dataclass ``cls`` lacks."""
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise ValueError(
+            f"unknown key(s) {[f'{where}.{k}' for k in unknown]}; allowed: {sorted(known)}"
+        )
 
 
 def world_config(node: Any):
     """:class:`~d2coplan.world.WorldConfig` from a ``world`` node or plain dict (unknown keys raise)."""
     from .world import WorldConfig
 
-    return WorldConfig.from_dict(_plain(node))
+    return WorldConfig.from_dict(plain_dict(node))
 
 
 def check_planner_name(name: str) -> None:
@@ -196,7 +210,7 @@ def d2coplan_kwargs(planner: Any, world: Any) -> dict[str, Any]:
     """
     from hydra.utils import instantiate
 
-    p = planner if isinstance(planner, DictConfig) else OmegaConf.create(_plain(planner))
+    p = planner if isinstance(planner, DictConfig) else OmegaConf.create(plain_dict(planner))
     w = world if hasattr(world, "grid") else world_config(world)
     layer = instantiate(p.gnn.layer) if p.gnn.get("layer") is not None else None
     return {
@@ -221,7 +235,7 @@ def train_options(train: Any, seed: int = 0):
     """:class:`~d2coplan.training.TrainOptions` from a ``train`` node or plain dict."""
     from .training import TrainOptions
 
-    t = _plain(train)
+    t = plain_dict(train)
     known = set(TrainOptions.__dataclass_fields__)
     return TrainOptions(**{k: v for k, v in t.items() if k in known}, seed=int(seed))
 

@@ -101,16 +101,11 @@ class DMPOptions:
 
 def _build(cls, node: Any, where: str):
     """Dataclass ``cls`` from a mapping; unknown keys raise naming ``where.key``."""
-    from omegaconf import DictConfig, OmegaConf
+    from .configs import check_keys, plain_dict
 
-    d = OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else dict(node)
+    d = plain_dict(node)
     d.pop("_target_", None)
-    names = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(d) - set(names))
-    if unknown:
-        raise ValueError(
-            f"unknown key(s) {[f'{where}.{k}' for k in unknown]}; allowed: {sorted(names)}"
-        )
+    check_keys(d, cls, where)
     nested = {"data": MovingDataOptions}
     stages = {"pretrain", "map_train", "action_train"}
     for k, v in list(d.items()):

@@ -27,7 +27,7 @@ import torch
 from matplotlib.figure import Figure
 from omegaconf import DictConfig, OmegaConf
 
-from ..configs import config_dir
+from ..configs import check_keys, config_dir, plain_dict
 from ..io import atomic_write_text
 from ..regimes import REGIMES, context_from_cfg, pretrain_planner, run_context
 
@@ -65,13 +65,8 @@ class DMPExperimentOptions:
 
 
 def _options(node: Any) -> DMPExperimentOptions:
-    d = OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else dict(node)
-    known = set(DMPExperimentOptions.__dataclass_fields__)
-    unknown = sorted(set(d) - known)
-    if unknown:
-        raise ValueError(
-            f"unknown key(s) {[f'evaluate.{k}' for k in unknown]}; allowed: {sorted(known)}"
-        )
+    d = plain_dict(node)
+    check_keys(d, DMPExperimentOptions, "evaluate")
     opts = DMPExperimentOptions(**d)
     bad = [r for r in opts.regimes if r not in REGIMES]
     if bad or not opts.regimes:

@@ -28,9 +28,9 @@ from typing import Any
 
 import torch
 from hydra.experimental.callback import Callback
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from ..configs import resolve_path, world_config
+from ..configs import check_keys, plain_dict, resolve_path, world_config
 from ..io import atomic_write_text
 
 log = logging.getLogger(__name__)
@@ -81,13 +81,8 @@ class GeneralizationOptions:
 
 def options(node: Any) -> GeneralizationOptions:
     """:class:`GeneralizationOptions` from an ``evaluate`` node (unknown keys raise, naming them)."""
-    d = OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else dict(node)
-    known = set(GeneralizationOptions.__dataclass_fields__)
-    unknown = sorted(set(d) - known)
-    if unknown:
-        raise ValueError(
-            f"unknown key(s) {[f'evaluate.{k}' for k in unknown]}; allowed: {sorted(known)}"
-        )
+    d = plain_dict(node)
+    check_keys(d, GeneralizationOptions, "evaluate")
     return GeneralizationOptions(**d)
 
 

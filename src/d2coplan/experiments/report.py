@@ -37,7 +37,7 @@ from typing import Any
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from ..configs import config_dir, resolve_path, world_config
+from ..configs import check_keys, config_dir, plain_dict, resolve_path, world_config
 from ..io import atomic_write_text
 
 log = logging.getLogger(__name__)
@@ -83,30 +83,15 @@ class ReportOptions:
     cache_dir: str | None = None  # checkpoint cache root (null: data.cache_dir)
 
 
-def _check_keys(d: dict, cls: type, where: str) -> None:
-    known = set(cls.__dataclass_fields__)
-    unknown = sorted(set(d) - known)
-    if unknown:
-        raise ValueError(
-            f"unknown key(s) {[f'{where}.{k}' for k in unknown]}; allowed: {sorted(known)}"
-        )
-
-
-def _plain(node: Any) -> dict:
-    return (
-        OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else dict(node)
-    )
-
-
 def options(node: Any, report: Any = None) -> ReportOptions:
     """:class:`ReportOptions` from the ``evaluate`` node and the top-level ``report`` scale node
     (unknown keys raise, naming them)."""
-    d = _plain(node)
-    _check_keys(d, ReportOptions, "evaluate")
+    d = plain_dict(node)
+    check_keys(d, ReportOptions, "evaluate")
     scale = dict(d.pop("report", None) or {})
     if report is not None:
-        scale = _plain(report)
-    _check_keys(scale, ScaleOptions, "report")
+        scale = plain_dict(report)
+    check_keys(scale, ScaleOptions, "report")
     return ReportOptions(report=ScaleOptions(**scale), **d)
 
 
@@ -219,7 +204,7 @@ class Report:
         from .generalization import GeneralizationOptions
 
         g = dict(self.scale.generalization)
-        _check_keys(g, GeneralizationOptions, "report.generalization")
+        check_keys(g, GeneralizationOptions, "report.generalization")
         g.update(axis=axis, test=list(test), cache_dir=self.opts.cache_dir)
         return GeneralizationOptions(**g)
 
