@@ -37,13 +37,7 @@ SMALL = WorldConfig(grid=40, step=8, sensing_range=3, comm_range=12.0)
 SMALL_KW = {"grid": 40, "step": 8, "sensing_range": 3, "gnn_features": (32, 16)}
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """One torch thread: on a shared 2-core CPU, two OpenMP threads make small steps ~20x slower."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 LAYERS = {
