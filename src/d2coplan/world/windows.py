@@ -1,0 +1,99 @@
+"""Egocentric windows: each robot's local map as a ``W x W`` crop centred on its cell.
+
+A robot's local coverage map is zero outside its plus-shaped window, which lies inside the square
+of half-width ``h = step + sensing_range`` around the robot. Storing that square instead of the
+whole ``G x G`` map makes memory grow with robots x window, not robots x grid. This one
+representation serves the crop encoder's batches, the env's egocentric observations and big worlds;
+:func:`windows_to_maps` turns it back into full maps for the paper's full-map encoder (O(N G^2)).
+
+Window cell ``[u, v]`` of robot ``i`` at ``(r, c)`` is grid cell ``(r - h + u, c - h + v)``; cells
+off the grid read as zero.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from .config import WorldConfig
+
+
+def window_half(config: WorldConfig) -> int:
+    """Half-width ``h = step + sensing_range`` of the square holding a robot's plus window."""
+    return int(config.step) + int(config.sensing_range)
+
+
+def window_size(config: WorldConfig) -> int:
+    """Side ``W = 2h + 1`` of an egocentric window (53 at paper values)."""
+    return 2 * window_half(config) + 1
+
+
+def plus_mask(config: WorldConfig, device: torch.device | str | None = None) -> torch.Tensor:
+    """The union of the five footprints relative to the robot, before clipping: bool ``[W, W]``.
+
+    Clipping a footprint to the grid only removes off-grid cells, which a window reads as zero, so
+    this one mask serves every robot.
+    """
+    h, s = window_half(config), int(config.sensing_range)
+    d = torch.arange(-h, h + 1, device=device).abs()
+    vert = (d[:, None] <= h) & (d[None, :] <= s)
+    horiz = (d[:, None] <= s) & (d[None, :] <= h)
+    return vert | horiz
+
+
+def crop_windows(values: torch.Tensor, robots: torch.Tensor, half: int) -> torch.Tensor:
+    """Square crops of half-width ``half`` centred on ``robots``: ``[B, N, *C, W, W]``.
+
+    ``values [B, *C, G, G]`` (any dtype), robots long ``[B, N, 2]``; off-grid cells are zero.
+    """
+    b, n = robots.shape[:2]
+    g = values.shape[-1]
+    lead = values.shape[1:-2]
+    w = 2 * half + 1
+    flat = values.reshape(b, -1, g, g)
+    if flat.dtype == torch.bool:
+        padded = F.pad(flat.to(torch.uint8), (half, half, half, half)).bool()
+    else:
+        padded = F.pad(flat, (half, half, half, half))
+    gp = g + 2 * half
+    ar = torch.arange(w, device=robots.device)
+    r, c = robots[..., None, None, 0], robots[..., None, None, 1]  # padded corner of the window
+    idx = (r + ar[:, None]) * gp + (c + ar[None, :])  # [B, N, W, W]
+    src = padded.reshape(b, flat.shape[1], gp * gp)
+    out = src.gather(2, idx.reshape(b, 1, n * w * w).expand(b, flat.shape[1], n * w * w))
+    out = out.view(b, flat.shape[1], n, w, w).transpose(1, 2)
+    return out.reshape(b, n, *lead, w, w)
+
+
+def local_windows(config: WorldConfig, robots: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
+    """Each robot's local map as an egocentric window: ``[B, N, *C, W, W]``, dtype of ``values``.
+
+    ``values [B, *C, G, G]`` is the target map (bool occupancy or integer counts), robots long
+    ``[B, N, 2]``. Equals :func:`~d2coplan.world.local_maps` cropped around each robot, without
+    ever building ``[B, N, G, G]``.
+    """
+    out = crop_windows(values, robots, window_half(config))
+    mask = plus_mask(config, robots.device)
+    return out * mask if out.dtype != torch.bool else out & mask
+
+
+def windows_to_maps(
+    config: WorldConfig, windows: torch.Tensor, robots: torch.Tensor
+) -> torch.Tensor:
+    """Full local maps from windows: ``[..., C, W, W]`` and robots ``[..., 2]`` -> ``[..., C, G, G]``.
+
+    Memory O(n G^2): only for the paper's full-map encoder.
+    """
+    h, g = window_half(config), int(config.grid)
+    lead, w = windows.shape[:-3], windows.shape[-1]
+    c = windows.shape[-3]
+    win = windows.reshape(-1, c, w, w)
+    pos = robots.reshape(-1, 2)
+    n = win.shape[0]
+    gp = g + 2 * h
+    canvas = win.new_zeros(n, c, gp * gp)
+    ar = torch.arange(w, device=win.device)
+    idx = (pos[:, 0, None, None] + ar[:, None]) * gp + (pos[:, 1, None, None] + ar[None, :])
+    canvas.scatter_(2, idx.reshape(n, 1, w * w).expand(n, c, w * w), win.reshape(n, c, w * w))
+    full = canvas.view(n, c, gp, gp)[:, :, h : h + g, h : h + g]
+    return full.reshape(*lead, c, g, g)
