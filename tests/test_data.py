@@ -12,6 +12,7 @@ import torch
 from d2coplan.data import generate, load_or_generate, pack_targets, scenes_to_batch, unpack_targets
 from d2coplan.planners import Expert
 from d2coplan.world import WorldConfig, local_maps, sample_scenes, shift_operator
+from d2coplan.world.windows import windows_to_maps
 
 CFG = WorldConfig(grid=40, sensing_range=3, step=8, comm_range=10.0)
 
@@ -101,8 +102,10 @@ def test_batches_hold_local_maps_graph_and_labels() -> None:
     assert [b.num_graphs for b in batches] == [4, 3]
     b = batches[0]
     s = ds.scenes(idx[:4])
-    assert b.x.shape == (20, 1, 40, 40)
-    assert torch.equal(b.x[:, 0], local_maps(CFG, s).reshape(20, 40, 40))
+    # egocentric windows (23 = 2 (step + sensing_range) + 1) that hold exactly the local maps
+    assert b.x is None and b.local_window.shape == (20, 1, 23, 23)
+    full = windows_to_maps(CFG, b.local_window, b.pos.long())
+    assert torch.equal(full[:, 0], local_maps(CFG, s).reshape(20, 40, 40))
     assert torch.equal(b.y, ds.actions(idx[:4]).reshape(20))
     assert torch.equal(b.batch, torch.arange(4).repeat_interleave(5))
     assert torch.equal(b.ptr, torch.tensor([0, 5, 10, 15, 20]))

@@ -44,8 +44,10 @@ def test_custom_layer_example_trains_from_the_command_line(tmp_path: Path) -> No
     assert proc.returncode == 0, proc.stderr[-3000:]
     metrics = json.loads((run / "metrics.json").read_text())
     assert 0 <= metrics["test_accuracy"] <= 1
-    ckpt = __import__("torch").load(metrics["checkpoint"], weights_only=False)
-    assert "my_layer.MyLayer" in json.dumps(ckpt["model_kwargs"], default=str)
+    from d2coplan.nn import read_checkpoint
+
+    ckpt = read_checkpoint(metrics["checkpoint"], "planner")
+    assert ckpt["spec"]["layer"]["_target_"] == "my_layer.MyLayer"
 
 
 def test_multirun_over_k_hops_writes_one_dir_per_job(tmp_path: Path) -> None:

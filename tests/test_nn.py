@@ -24,11 +24,12 @@ from d2coplan.nn import (
     conv_pool_sizes,
     dropout,
     graph_filter_dense,
-    layer_spec,
     load_model,
     load_state_dict_checked,
+    read_checkpoint,
     save_checkpoint,
 )
+from d2coplan.nn.specs import to_spec
 from d2coplan.world import WorldConfig, sample_scenes, shift_operator, to_edge_index
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "custom_layer"
@@ -277,7 +278,7 @@ def test_crop_equals_region_of_full_map() -> None:
 def test_crop_encoder_appends_position() -> None:
     enc = CropMapEncoder(grid=40, step=8, sensing_range=3).eval()
     pos = torch.tensor([[4.0, 36.0]])
-    out = enc(torch.zeros(1, 1, 40, 40), pos)
+    out = enc(torch.zeros(1, 1, 23, 23), pos)
     torch.testing.assert_close(out[0, -2:], pos[0] / 40)
     _, batch = batch_of(SMALL, 2, 4)
     assert D2CoPlan(**SMALL_KW, encoder="crop")(batch).shape == (8, 5)
@@ -290,7 +291,7 @@ def test_layers_shapes_gradients_permutation(name: str) -> None:
     model = D2CoPlan(**SMALL_KW, layer=LAYERS[name])
     random_biases(model)
     want_weight = name in ("graph_filter", "tag", "gcn")
-    assert model._takes_weight == [want_weight, want_weight]
+    assert [w for w, _ in model._takes] == [want_weight, want_weight]
     if name == "tag":
         assert model.gnn[0].K == 1  # K=k_hops is passed to layers that take K
     scenes, batch = batch_of(SMALL, 2, 6, seed=1)
@@ -321,24 +322,25 @@ def test_isolated_robot_depends_on_own_map_only(name: str) -> None:
     assert not (batch.edge_index == 0).any()
     out = model(batch)
     other = batch.clone()
-    other.x = batch.x.clone()
-    other.x[1:] = torch.rand_like(other.x[1:]) * (batch.x[1:] != 0)
+    other.local_window = batch.local_window.clone()
+    other.local_window[1:] = torch.rand_like(other.local_window[1:]) * (batch.local_window[1:] != 0)
     out_other = model(other)
     torch.testing.assert_close(out_other[0], out[0])
     assert not torch.allclose(out_other[1:], out[1:])
     own = batch.clone()
-    own.x = batch.x.clone()
-    own.x[0] = own.x[0] * 0.5
+    own.local_window = batch.local_window.clone()
+    own.local_window[0] = own.local_window[0] * 0.5
     assert not torch.allclose(model(own)[0], out[0])
 
 
 def test_layer_given_as_import_path_and_partial_kwargs() -> None:
     model = D2CoPlan(**SMALL_KW, layer="torch_geometric.nn.GATConv")
     assert isinstance(model.gnn[0], GATConv)
-    spec = layer_spec(functools.partial(GATConv, heads=2, concat=False))
+    spec = to_spec(functools.partial(GATConv, heads=2, concat=False))
     assert spec == {
-        "target": "torch_geometric.nn.conv.gat_conv.GATConv",
-        "kwargs": {"heads": 2, "concat": False},
+        "_target_": "torch_geometric.nn.conv.gat_conv.GATConv",
+        "heads": 2,
+        "concat": False,
     }
     model = D2CoPlan(**SMALL_KW, layer=spec)
     assert model.gnn[0].heads == 2
@@ -352,8 +354,8 @@ def test_custom_layer_example_via_hydra(monkeypatch: pytest.MonkeyPatch) -> None
     layer = instantiate(OmegaConf.load(EXAMPLE / "conf/planner/gnn/layer/my_layer.yaml"))
     assert isinstance(layer, functools.partial)
     model = D2CoPlan(**SMALL_KW, layer=layer)
-    assert type(model.gnn[0]).__name__ == "MyLayer" and model._takes_weight == [True, True]
-    assert model.model_kwargs["layer"] == {"target": "my_layer.MyLayer", "kwargs": {"bias": True}}
+    assert type(model.gnn[0]).__name__ == "MyLayer" and [w for w, _ in model._takes] == [True, True]
+    assert model.spec["layer"] == {"_target_": "my_layer.MyLayer", "bias": True}
     _, batch = batch_of(SMALL, 2, 5)
     assert model(batch).shape == (10, 5)
     sys.modules.pop("my_layer", None)
@@ -388,18 +390,18 @@ def test_checkpoint_roundtrip(tmp_path: Path, layer) -> None:
         tmp_path / "sub" / "best.pt", model, {"epoch": 3, "world_config": SMALL.to_dict()}
     )
     assert sorted(os.listdir(tmp_path / "sub")) == ["best.pt"]  # no temp file left behind
-    payload = torch.load(path, weights_only=True)
-    assert set(payload) >= {"model_kwargs", "state_dict", "extra"}
+    payload = read_checkpoint(path, "planner")
+    assert set(payload) == {"kind", "spec", "state", "extra"}
     loaded, extra = load_model(path)
     assert extra["epoch"] == 3 and not loaded.training
     _, batch = batch_of(SMALL, 2, 5)
     assert torch.equal(loaded(batch), model.eval()(batch))
-    assert loaded.model_kwargs == model.model_kwargs
+    assert loaded.spec == model.spec
 
 
 def test_checkpoint_into_wrong_shape_names_the_key(tmp_path: Path) -> None:
     path = save_checkpoint(tmp_path / "g40.pt", D2CoPlan(**SMALL_KW), {})
-    state = torch.load(path, weights_only=True)["state_dict"]
+    state = read_checkpoint(path)["state"]
     other = D2CoPlan(**{**SMALL_KW, "grid": 64})
     with pytest.raises(ValueError, match=r"key 'gnn\.0\.weight' has shape \[2, 144, 32\]"):
         load_state_dict_checked(other, state)

@@ -5,31 +5,41 @@ from __future__ import annotations
 import torch
 from torch_geometric.data import Batch
 
-from ..world import Scenes, WorldConfig, local_maps, shift_operator, to_edge_index
+from ..world import Scenes, WorldConfig, shift_operator, to_edge_index
+from ..world.windows import local_windows
 
 
 def graph_batch(
     config: WorldConfig,
     robots: torch.Tensor,
-    x: torch.Tensor,
+    x: torch.Tensor | None = None,
     y: torch.Tensor | None = None,
+    local_window: torch.Tensor | None = None,
 ) -> Batch:
-    """PyG ``Batch`` from robots ``[B, N, 2]`` and node inputs ``x [B, N, C, G, G]``.
+    """PyG ``Batch`` from robots ``[B, N, 2]`` and node inputs: full maps ``x [B, N, C, G, G]`` and/or
+    egocentric windows ``local_window [B, N, C, W, W]``.
 
-    Holds ``x [B*N, C, G, G]``, ``pos [B*N, 2]`` (float cells), ``edge_index``/``edge_weight`` (the
-    graph shift operator), ``y [B*N]`` when given, ``batch`` and ``ptr``; built without per-scene
-    ``Data`` objects since every scene has the same team size.
+    Holds ``x [B*N, C, G, G]`` and/or ``local_window [B*N, C, W, W]``, ``pos [B*N, 2]`` (float
+    cells), ``edge_index``/``edge_weight`` (the graph shift operator), ``y [B*N]`` when given,
+    ``batch`` and ``ptr``; built without per-scene ``Data`` objects since every scene has the same
+    team size.
     """
     b, n = robots.shape[:2]
+    if x is None and local_window is None:
+        raise ValueError("graph_batch needs node inputs: x (full maps) or local_window")
+    ref = x if x is not None else local_window
     edge_index, edge_weight = to_edge_index(shift_operator(config, robots))
     fields = {
-        "x": x.reshape(b * n, *x.shape[2:]),
-        "pos": robots.reshape(b * n, 2).float(),
-        "edge_index": edge_index.to(x.device),
-        "edge_weight": edge_weight.to(x.device),
-        "batch": torch.arange(b, device=x.device).repeat_interleave(n),
-        "ptr": torch.arange(0, (b + 1) * n, n, device=x.device),
+        "pos": robots.reshape(b * n, 2).float().to(ref.device),
+        "edge_index": edge_index.to(ref.device),
+        "edge_weight": edge_weight.to(ref.device),
+        "batch": torch.arange(b, device=ref.device).repeat_interleave(n),
+        "ptr": torch.arange(0, (b + 1) * n, n, device=ref.device),
     }
+    if x is not None:
+        fields["x"] = x.reshape(b * n, *x.shape[2:])
+    if local_window is not None:
+        fields["local_window"] = local_window.reshape(b * n, *local_window.shape[2:])
     if y is not None:
         fields["y"] = y.reshape(b * n).long()
     out = Batch(**fields)
@@ -43,8 +53,10 @@ def scenes_to_batch(
     labels: torch.Tensor | None = None,
     maps: torch.Tensor | None = None,
 ) -> Batch:
-    """Batch of B scenes with ``x`` = local coverage maps ``[B*N, 1, G, G]`` (or ``maps`` given as
-    ``[B, N, C, G, G]``), ``y`` = ``labels [B, N]`` when given."""
-    if maps is None:
-        maps = local_maps(config, scenes)[:, :, None]
-    return graph_batch(config, scenes.robots, maps, labels)
+    """Batch of B scenes: ``local_window`` = each robot's local map as an egocentric window
+    ``[B*N, 1, W, W]`` (memory grows with robots x window, not robots x grid), or ``x`` = ``maps``
+    when given as full maps ``[B, N, C, G, G]``; ``y`` = ``labels [B, N]`` when given."""
+    if maps is not None:
+        return graph_batch(config, scenes.robots, maps, labels)
+    win = local_windows(config, scenes.robots, scenes.targets)[:, :, None].float()
+    return graph_batch(config, scenes.robots, y=labels, local_window=win)

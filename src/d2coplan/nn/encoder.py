@@ -18,6 +18,31 @@ from torch import nn
 from .dropout import dropout as fast_dropout
 
 
+def node_windows(x: torch.Tensor, pos: torch.Tensor, half: int) -> torch.Tensor:
+    """Egocentric windows ``[n, C, 2h+1, 2h+1]`` centred on cells ``pos [n, 2]`` of maps ``x [n, C, G, G]``.
+
+    Cells off the grid read as zero (the same crop as :func:`d2coplan.world.windows.crop_windows`).
+    """
+    padded = F.pad(x, (half, half, half, half))
+    cell = pos.round().long()
+    return crop_boxes(padded, cell[:, 0], cell[:, 1], 2 * half + 1)
+
+
+def window_maps(windows: torch.Tensor, pos: torch.Tensor, grid: int) -> torch.Tensor:
+    """Full maps ``[n, C, G, G]`` holding windows ``[n, C, W, W]`` centred on cells ``pos [n, 2]``."""
+    n, c, w = windows.shape[0], windows.shape[1], windows.shape[-1]
+    half = w // 2
+    gp = grid + 2 * half
+    cell = pos.round().long()
+    ar = torch.arange(w, device=windows.device)
+    idx = (cell[:, 0, None, None] + ar[:, None]) * gp + (cell[:, 1, None, None] + ar[None, :])
+    canvas = windows.new_zeros(n, c, gp * gp)
+    canvas = canvas.scatter(
+        2, idx.reshape(n, 1, w * w).expand(n, c, w * w), windows.reshape(n, c, -1)
+    )
+    return canvas.view(n, c, gp, gp)[:, :, half : half + grid, half : half + grid]
+
+
 def conv_pool_sizes(grid: int, n_blocks: int, kernel_size: int) -> list[int]:
     """Spatial side after each ``Conv kxk (no padding) -> MaxPool2`` block, starting from ``grid``."""
     sizes, s = [], grid
@@ -138,10 +163,14 @@ class MapEncoder(nn.Module):
 
 
 class CropMapEncoder(nn.Module):
-    """The same CNN on an egocentric ``(2w+1)^2`` crop, ``w = step + sensing_range``, plus ``pos/grid``.
+    """The same CNN on an egocentric ``(2w+1)^2`` window, ``w = step + sensing_range``, plus ``pos/grid``.
 
-    ``[n, C, G, G], pos [n, 2] -> [n, F]``; cells outside the grid read as zero.
+    ``windows [n, C, 2w+1, 2w+1], pos [n, 2] -> [n, F]`` (see :mod:`d2coplan.world.windows`); cells
+    outside the grid read as zero. The position is normalised by the grid, so the same weights run
+    on any grid (``grid_free``).
     """
+
+    grid_free = True
 
     def __init__(
         self,
@@ -165,14 +194,46 @@ class CropMapEncoder(nn.Module):
 
     def crops(self, x: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
         """Egocentric crops centred on ``pos``: ``[n, C, 2w+1, 2w+1]`` from ``x [n, C, G, G]``."""
-        w = self.half
-        padded = F.pad(x, (w, w, w, w))
-        cell = pos.round().long()
-        return crop_boxes(padded, cell[:, 0], cell[:, 1], self.crop)
+        return node_windows(x, pos, self.half)
 
-    def forward(self, x: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
-        """Encode maps ``x [n, C, G, G]`` around robot cells ``pos [n, 2]``: ``[n, F + 2]``."""
-        if x.shape[-1] != self.grid or x.shape[-2] != self.grid:
-            raise ValueError(f"maps must be [n, C, {self.grid}, {self.grid}], got {list(x.shape)}")
-        h = self.cnn(self.crops(x, pos))
+    def forward(self, windows: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
+        """Encode windows ``[n, C, 2w+1, 2w+1]`` around robot cells ``pos [n, 2]``: ``[n, F + 2]``."""
+        if windows.shape[-1] != self.crop or windows.shape[-2] != self.crop:
+            raise ValueError(
+                f"windows must be [n, C, {self.crop}, {self.crop}], got {list(windows.shape)}"
+            )
+        h = self.cnn(windows)
         return torch.cat([h, pos.to(h.dtype) / self.grid], dim=1)
+
+
+class FullMapEncoder(MapEncoder):
+    """The paper's encoder over the whole ``G x G`` local map, fed with windows: ``[n, C, W, W] -> [n, F]``.
+
+    The windows are written back into full maps (memory O(n G^2): this is the paper's network, not
+    a big-world one); with ``sparse_first_conv`` the first block runs on the window only (exact).
+    """
+
+    grid_free = False
+
+    def __init__(
+        self,
+        in_channels: int = 1,
+        channels: Sequence[int] = (4, 8, 16),
+        kernel_size: int = 3,
+        dropout: float = 0.2,
+        grid: int = 100,
+        step: int = 20,
+        sensing_range: int = 6,
+        sparse_first_conv: bool = True,
+    ) -> None:
+        window = int(step) + int(sensing_range)
+        super().__init__(
+            in_channels, channels, kernel_size, dropout, grid, window if sparse_first_conv else None
+        )
+        self.half = window
+
+    def forward(self, windows: torch.Tensor, pos: torch.Tensor | None = None) -> torch.Tensor:
+        """Encode windows ``[n, C, W, W]`` at cells ``pos [n, 2]`` as full maps: ``[n, F]``."""
+        if pos is None:
+            raise ValueError("FullMapEncoder needs pos [n, 2] (robot cells) to place its windows")
+        return super().forward(window_maps(windows, pos, self.grid), pos)

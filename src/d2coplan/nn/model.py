@@ -1,8 +1,24 @@
-"""D2CoPlan: map encoder (CNN) -> graph layers over the communication graph -> action head."""
+"""D2CoPlan: a composition of an encoder, message-passing layers and an action head.
+
+``D2CoPlan(encoder=..., layer=..., head=...)`` takes each part as a factory (a class, a
+keyword-only ``functools.partial``, Hydra's ``_partial_: true``, or a stored spec dict) and builds
+it with the sizes known only at build time:
+
+* encoder: ``encoder(in_channels=, grid=, step=, sensing_range=) -> nn.Module`` with ``out_features``
+  and ``forward(windows [n, C, W, W], pos [n, 2]) -> [n, F]``;
+* layer: ``layer(in_channels, out_channels[, K=k_hops]) -> MessagePassing``, called as
+  ``layer(x, edge_index[, edge_weight][, edge_attr])`` by what its ``forward`` takes;
+* head: ``head(in_features, n_actions) -> nn.Module``.
+
+The old keyword form (``encoder="full" | "crop"``, ``encoder_channels=``, ``head_hidden=``...) keeps
+working: it is translated into the same partials.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import functools
+import inspect
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import torch
@@ -11,22 +27,56 @@ from torch import nn
 from torch_geometric.nn.dense.linear import Linear as PygLinear
 
 from .dropout import dropout as fast_dropout
-from .encoder import CropMapEncoder, MapEncoder
+from .encoder import CropMapEncoder, FullMapEncoder, node_windows
 from .graph_filter import GraphFilter
 from .head import ActionHead
-from .layers import LayerFactory, accepts, build_layer, layer_spec
+from .specs import from_spec, register, to_spec
 
-ENCODERS = ("full", "crop")
+ENCODERS = {"full": FullMapEncoder, "crop": CropMapEncoder}
+"""The shipped encoders by their short names (``planner/encoder/<name>.yaml``)."""
+
+register("encoder", FullMapEncoder, "full")
+register("encoder", CropMapEncoder, "crop")
+register("layer", GraphFilter, "d2coplan.nn.GraphFilter")
+register("head", ActionHead)
+
+Factory = Callable[..., nn.Module]
+
+
+def accepts(fn: Callable, name: str) -> bool:
+    """Whether ``fn``'s signature has a parameter ``name``."""
+    try:
+        return name in inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        return False
+
+
+def _target(factory: Any) -> Any:
+    while isinstance(factory, functools.partial):
+        factory = factory.func
+    return factory
+
+
+def _factory(part: Any, kind: str, trusted: Iterable[str]) -> Factory:
+    """A factory from a class, a partial, or a spec dict / import-path string (checked)."""
+    if isinstance(part, dict | str):
+        return from_spec(part, kind, trusted)
+    if type(part).__module__.startswith("omegaconf"):
+        from omegaconf import OmegaConf
+
+        return from_spec(OmegaConf.to_container(part, resolve=True), kind, trusted)
+    if callable(part):
+        return part
+    raise TypeError(f"{kind} must be a class, a partial or a spec dict, got {type(part).__name__}")
 
 
 class D2CoPlan(nn.Module):
-    """The paper's planner network: ``batch (x [n, C, G, G], edge_index, edge_weight, pos) -> [n, A]``.
+    """The paper's planner network: ``batch (local_window | x, pos, edge_index, edge_weight) -> [n, A]``.
 
-    ``layer`` is a factory ``layer(in_channels, out_channels, **kw) -> MessagePassing`` (a class, a
-    ``functools.partial``, Hydra's ``_partial_: true``, or an import path string); default
-    :class:`GraphFilter`. ``K=k_hops`` is passed only to layers that take ``K`` and ``edge_weight``
-    only to layers whose ``forward`` takes it. ``sparse_first_conv`` lets the full encoder run its
-    first block on the robot's window only (exact; maps must be zero outside the window).
+    A batch carries each robot's egocentric window ``local_window [n, C, W, W]`` (from
+    :func:`~d2coplan.data.scenes_to_batch`) or full maps ``x [n, C, G, G]`` that are zero outside the
+    window (cropped here), robot cells ``pos [n, 2]`` and the graph shift operator as
+    ``edge_index``/``edge_weight`` (optionally ``edge_attr`` for layers that take it).
     """
 
     def __init__(
@@ -34,70 +84,89 @@ class D2CoPlan(nn.Module):
         grid: int = 100,
         in_channels: int = 1,
         n_actions: int = 5,
-        encoder: str = "full",
+        encoder: str | Factory | dict | nn.Module = "full",
         encoder_channels: Sequence[int] = (4, 8, 16),
         kernel_size: int = 3,
         encoder_dropout: float = 0.2,
         gnn_features: Sequence[int] = (512, 128),
         k_hops: int = 1,
-        layer: LayerFactory | str | dict | None = None,
+        layer: Factory | str | dict | None = None,
         head_hidden: Sequence[int] = (),
         dropout: float = 0.2,
         step: int = 20,
         sensing_range: int = 6,
         sparse_first_conv: bool = True,
+        head: Factory | dict | None = None,
+        trusted_modules: Iterable[str] = (),
     ) -> None:
         super().__init__()
-        if encoder not in ENCODERS:
-            raise ValueError(f"encoder={encoder!r} is unknown; allowed: {ENCODERS}")
-        self.model_kwargs: dict[str, Any] = {
-            "grid": grid,
-            "in_channels": in_channels,
-            "n_actions": n_actions,
-            "encoder": encoder,
-            "encoder_channels": [int(c) for c in encoder_channels],
-            "kernel_size": kernel_size,
-            "encoder_dropout": float(encoder_dropout),
-            "gnn_features": [int(f) for f in gnn_features],
-            "k_hops": k_hops,
-            "layer": layer_spec(layer),
-            "head_hidden": [int(h) for h in head_hidden],
-            "dropout": float(dropout),
-            "step": step,
-            "sensing_range": sensing_range,
-            "sparse_first_conv": bool(sparse_first_conv),
-        }
-        self.grid, self.n_actions, self.dropout = grid, n_actions, float(dropout)
-        self.encoder: nn.Module
-        if encoder == "full":
-            window = step + sensing_range if sparse_first_conv else None
-            self.encoder = MapEncoder(
-                in_channels, encoder_channels, kernel_size, encoder_dropout, grid, window=window
-            )
+        trusted = tuple(trusted_modules)
+        if isinstance(encoder, str) and encoder in ENCODERS:
+            kw = {"channels": [int(c) for c in encoder_channels], "kernel_size": int(kernel_size)}
+            kw["dropout"] = float(encoder_dropout)
+            if encoder == "full":
+                kw["sparse_first_conv"] = bool(sparse_first_conv)
+            encoder = functools.partial(ENCODERS[encoder], **kw)
+        elif isinstance(encoder, str) and "." not in encoder:
+            raise ValueError(f"encoder={encoder!r} is unknown; allowed: {sorted(ENCODERS)}")
+        if head is None:
+            head = functools.partial(ActionHead, hidden=[int(h) for h in head_hidden])
+        self.grid, self.n_actions, self.dropout = int(grid), int(n_actions), float(dropout)
+        self.half = int(step) + int(sensing_range)
+        self.in_channels = int(in_channels)
+        self.gnn_features = [int(f) for f in gnn_features]
+        self.k_hops = int(k_hops)
+        world = {"grid": self.grid, "step": int(step), "sensing_range": int(sensing_range)}
+        if isinstance(encoder, nn.Module):
+            self.encoder, enc_spec = encoder, None
         else:
-            self.encoder = CropMapEncoder(
-                in_channels,
-                encoder_channels,
-                kernel_size,
-                encoder_dropout,
-                grid,
-                step,
-                sensing_range,
-            )
-        sizes = (self.encoder.out_features, *(int(f) for f in gnn_features))
-        self.gnn = nn.ModuleList(
-            build_layer(GraphFilter if layer is None else layer, sizes[i], sizes[i + 1], k_hops)
-            for i in range(len(sizes) - 1)
-        )
-        self._takes_weight = [accepts(g.forward, "edge_weight") for g in self.gnn]
+            enc = _factory(encoder, "encoder", trusted)
+            self.encoder, enc_spec = enc(in_channels=self.in_channels, **world), to_spec(enc)
+        lay = _factory(GraphFilter if layer is None else layer, "layer", trusted)
+        hd = _factory(head, "head", trusted)
+        sizes = (int(self.encoder.out_features), *self.gnn_features)
+        takes_k = accepts(_target(lay), "K") and "K" not in getattr(lay, "keywords", {})
+        kk = {"K": self.k_hops} if takes_k else {}
+        self.gnn = nn.ModuleList(lay(sizes[i], sizes[i + 1], **kk) for i in range(len(sizes) - 1))
+        self._takes = [
+            (accepts(g.forward, "edge_weight"), accepts(g.forward, "edge_attr")) for g in self.gnn
+        ]
         self._widths = sizes[1:]
-        self.head = ActionHead(sizes[-1], n_actions, head_hidden)
+        self.head = hd(sizes[-1], self.n_actions)
+        self.spec: dict[str, Any] | None = None
+        if enc_spec is not None:
+            self.spec = {
+                **world,
+                "in_channels": self.in_channels,
+                "n_actions": self.n_actions,
+                "gnn_features": self.gnn_features,
+                "k_hops": self.k_hops,
+                "dropout": self.dropout,
+                "encoder": enc_spec,
+                "layer": to_spec(lay),
+                "head": to_spec(hd),
+            }
         self.reset_parameters()
+
+    @property
+    def grid_free(self) -> bool:
+        """Whether the weights run on any grid (the encoder says so, e.g. the crop encoder)."""
+        return bool(getattr(self.encoder, "grid_free", False))
+
+    @classmethod
+    def from_spec(cls, spec: dict[str, Any], trusted_modules: Iterable[str] = ()) -> D2CoPlan:
+        """Rebuild a network from :attr:`spec` (targets resolved by :func:`~d2coplan.nn.specs.resolve_target`)."""
+        keys = {"grid", "step", "sensing_range", "in_channels", "n_actions", "gnn_features"}
+        keys |= {"k_hops", "dropout", "encoder", "layer", "head"}
+        if not isinstance(spec, dict) or set(spec) != keys:
+            got = sorted(spec) if isinstance(spec, dict) else type(spec).__name__
+            raise ValueError(f"not a D2CoPlan spec: expected keys {sorted(keys)}, got {got}")
+        return cls(**spec, trusted_modules=trusted_modules)
 
     def reset_parameters(self) -> None:
         """Xavier-normal conv/linear weights and zero biases (SPEC); other layers keep their own init."""
         for m in self.modules():
-            if isinstance(m, (nn.Conv2d, nn.Linear, PygLinear)):
+            if isinstance(m, nn.Conv2d | nn.Linear | PygLinear):
                 if isinstance(m.weight, nn.parameter.UninitializedParameter):
                     continue
                 nn.init.xavier_normal_(m.weight)
@@ -106,18 +175,27 @@ class D2CoPlan(nn.Module):
             elif isinstance(m, GraphFilter):
                 m.reset_parameters()
 
+    def windows(self, batch: Any) -> torch.Tensor:
+        """Each robot's egocentric window ``[n, C, W, W]`` (cropped from ``batch.x`` when needed)."""
+        win = getattr(batch, "local_window", None)
+        if win is not None:
+            return win
+        return node_windows(batch.x, batch.pos, self.half)
+
     def features(self, batch: Any) -> torch.Tensor:
         """Node features after the GNN (before dropout and head): ``[n, gnn_features[-1]]``."""
         pos = getattr(batch, "pos", None)
-        if pos is None and isinstance(self.encoder, CropMapEncoder):
-            raise ValueError("the crop encoder needs batch.pos [n, 2] (robot cells)")
-        h = self.encoder(batch.x, pos)
+        if pos is None:
+            raise ValueError("D2CoPlan needs batch.pos [n, 2] (robot cells)")
+        h = self.encoder(self.windows(batch), pos)
         edge_index = batch.edge_index
         edge_weight = getattr(batch, "edge_weight", None)
-        for layer, takes_weight, width in zip(
-            self.gnn, self._takes_weight, self._widths, strict=True
-        ):
-            h = layer(h, edge_index, edge_weight) if takes_weight else layer(h, edge_index)
+        edge_attr = getattr(batch, "edge_attr", None)
+        for layer, (w, a), width in zip(self.gnn, self._takes, self._widths, strict=True):
+            kw: dict[str, Any] = {}
+            if a and edge_attr is not None:
+                kw["edge_attr"] = edge_attr
+            h = layer(h, edge_index, edge_weight, **kw) if w else layer(h, edge_index, **kw)
             if h.shape[-1] != width:
                 raise ValueError(
                     f"graph layer {layer} returned {h.shape[-1]} features, expected "
@@ -128,6 +206,6 @@ class D2CoPlan(nn.Module):
         return h
 
     def forward(self, batch: Any) -> torch.Tensor:
-        """Action logits ``[n, A]`` for every robot of a batch (``x``, ``edge_index``, ``pos``...)."""
+        """Action logits ``[n, A]`` for every robot of a batch (``local_window``/``x``, ``pos``...)."""
         h = fast_dropout(self.features(batch), self.dropout, self.training)
         return self.head(h)
