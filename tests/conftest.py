@@ -18,7 +18,7 @@ TINY_TRAIN = [
     "train.epochs=1",
     "train.batch_size=8",
     "train.progress=false",
-    "planner.encoder.kind=crop",
+    "planner/encoder=crop",
     "planner.gnn.features=[16,8]",
 ]
 

@@ -13,15 +13,9 @@ from hydra import compose
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
-from d2coplan.configs import (
-    SCHEMA_OPTIONS,
-    WorldSchema,
-    config_dir,
-    d2coplan_kwargs,
-    register_configs,
-    train_options,
-    world_config,
-)
+from d2coplan.configs import WorldSchema, config_dir, register_configs, schema_options
+from d2coplan.hydra_config import load, world_config
+from d2coplan.pipeline import build_model
 from d2coplan.world import WorldConfig
 
 CONF = config_dir()
@@ -52,7 +46,10 @@ def test_tree_has_the_required_options():
     have = set(OPTIONS)
     for need in [
         ("world", "paper"),
+        ("planner", "d2coplan"),
         ("planner", "gnn"),
+        ("planner/encoder", "crop"),
+        ("planner/encoder", "full"),
         ("planner", "expert"),
         ("planner", "dg"),
         ("planner", "random"),
@@ -98,7 +95,8 @@ def test_every_option_composes(hydra_conf, group, option):
 
 def test_defaults_list_is_the_table_of_contents(hydra_conf):
     cfg = _compose()
-    assert cfg.planner.name == "gnn" and cfg.mapper.name == "oracle"
+    assert cfg.planner.name == "d2coplan" and cfg.mapper.name == "oracle"
+    assert cfg.planner.encoder._target_ == "d2coplan.nn.CropMapEncoder"
     assert cfg.evaluate.kind == "scaling"
     assert cfg.planner.gnn.layer._target_ == "d2coplan.nn.GraphFilter"
     assert cfg.planner.gnn.layer._partial_ is True
@@ -183,9 +181,9 @@ def test_hydra_and_plain_constructor_give_the_same_world(hydra_conf):
 
 
 def test_train_options_follow_the_config(hydra_conf):
-    cfg = _compose(["train=paper", "seed=7"])
-    opts = train_options(cfg.train, seed=cfg.seed)
-    assert (opts.epochs, opts.lr, opts.weight_decay, opts.lr_min, opts.seed) == (
+    run = load(_compose(["train=paper", "seed=7"]))
+    opts = run.train
+    assert (opts.epochs, opts.lr, opts.weight_decay, opts.lr_min, run.seed) == (
         1500,
         5e-3,
         1e-5,
@@ -211,9 +209,10 @@ def test_every_layer_option_builds_a_working_d2coplan(hydra_conf, layer):
             "planner.gnn.k_hops=2",
         ]
     )
-    world = world_config(cfg.world)
-    kwargs = d2coplan_kwargs(cfg.planner, world)
-    model = D2CoPlan(**kwargs).eval()
+    run = load(cfg)
+    world = world_config(run.world)
+    model = build_model(run.planner, world).eval()
+    assert isinstance(model, D2CoPlan)
     scenes = sample_scenes(world, 2, 5, torch.Generator().manual_seed(0))
     logits = model(scenes_to_batch(world, scenes))
     assert logits.shape == (10, 5) and torch.isfinite(logits).all()
@@ -222,7 +221,13 @@ def test_every_layer_option_builds_a_working_d2coplan(hydra_conf, layer):
 OWNED = [
     "config.yaml",
     "world/paper.yaml",
+    "planner/d2coplan.yaml",
     "planner/gnn.yaml",
+    "planner/encoder/crop.yaml",
+    "planner/encoder/full.yaml",
+    "mapper/dmp.yaml",
+    *[f"regime/{k}.yaml" for k in ("separate", "joint", "frozen")],
+    *[f"evaluate/{k}.yaml" for k in ("rollout", "generalization", "dmp", "report")],
     "planner/expert.yaml",
     "planner/dg.yaml",
     "planner/random.yaml",
@@ -254,6 +259,77 @@ def test_every_key_has_a_comment(name):
 
 
 def test_schema_entries_are_not_user_options():
-    assert all(o not in SCHEMA_OPTIONS for _, o in OPTIONS)
+    assert all(o not in schema_options() for _, o in OPTIONS)
     assert "config" in PRIMARY
     assert Path(CONF / "config.yaml").is_file()
+
+
+def _registries() -> dict[str, set[str]]:
+    from d2coplan.experiments import EXPERIMENTS
+    from d2coplan.mappers import MAPPERS
+    from d2coplan.nn.configs import ENCODER_CONFIGS, LAYER_CONFIGS
+    from d2coplan.regimes import REGIMES
+
+    return {
+        "planner/encoder": set(ENCODER_CONFIGS),
+        "planner/gnn/layer": set(LAYER_CONFIGS),
+        "mapper": set(MAPPERS),
+        "regime": set(REGIMES),
+        "evaluate": set(EXPERIMENTS),
+    }
+
+
+@pytest.mark.parametrize("group", sorted(_registries()))
+def test_every_registry_equals_its_yaml_folder(group):
+    """A registered component without a YAML (or a YAML without a registry entry) fails here."""
+    assert {o for g, o in OPTIONS if g == group} == _registries()[group]
+
+
+@pytest.mark.parametrize(("group", "option"), OPTIONS, ids=[f"{g}={o}" for g, o in OPTIONS])
+def test_every_option_opts_into_a_schema(group, option):
+    """Every YAML of a group (but presets and Hydra's own) names a ConfigStore schema first."""
+    if group.split("/")[0] in ("experiment", "hydra") or (group, option) == ("planner", "gnn"):
+        return
+    text = (CONF / group / f"{option}.yaml").read_text()
+    first = re.search(r"defaults:\n\s+- (\w+)", text)
+    assert first and first.group(1) in schema_options(), f"{group}/{option}.yaml names no schema"
+
+
+@pytest.mark.parametrize(
+    "override",
+    [
+        "regime.action_train.lr=abc",
+        "mapper.threshold=abc",
+        "planner.encoder.channels=[a]",
+        "evaluate.seed=x",
+    ],
+)
+def test_ill_typed_value_in_any_group_fails_at_composition(hydra_conf, override):
+    extra = (
+        ["mapper=dmp", "regime=frozen"] if override.split(".")[0] in ("regime", "mapper") else []
+    )
+    with pytest.raises(ConfigCompositionException):
+        _compose([*extra, override])
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("train.lr=inf", "train.lr=inf"),
+        ("train.batch_size=-4", "train.batch_size=-4"),
+        ("train.lr_min=-0.01", "train.lr_min=-0.01"),
+        ("train.batch_size=0", "train.batch_size=0"),
+        ("train.eval_batch_size=0", "train.eval_batch_size=0"),
+        ("planner.gnn.features=[0]", "planner.gnn.features"),
+        ("data.n_scenes=2", "data.n_scenes=2"),
+    ],
+)
+def test_values_that_cannot_train_are_refused_when_loaded(hydra_conf, override, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        load(_compose([override]))
+
+
+def test_gnn_is_an_alias_of_d2coplan(hydra_conf):
+    assert OmegaConf.to_container(_compose(["planner=gnn"]).planner) == OmegaConf.to_container(
+        _compose(["planner=d2coplan"]).planner
+    )

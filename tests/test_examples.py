@@ -60,3 +60,89 @@ def test_multirun_over_k_hops_writes_one_dir_per_job(tmp_path: Path) -> None:
     assert dirs == ["0", "1"]
     hops = [(sweep / d / ".hydra" / "overrides.yaml").read_text() for d in dirs]
     assert "planner.gnn.k_hops=1" in hops[0] and "planner.gnn.k_hops=2" in hops[1]
+
+
+TINY_REGIME = [
+    "regime.data.n_scenes=10",
+    "regime.data.n_robots=4",
+    "regime.pretrain.epochs=1",
+    "regime.pretrain.batch_size=6",
+    "regime.map_train.epochs=1",
+    "regime.map_train.batch_size=6",
+    "regime.action_train.epochs=1",
+    "regime.action_train.batch_size=6",
+    "train.logger=none",
+]
+
+
+def test_custom_regime_example_trains_from_the_command_line(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    proc = _train(
+        "mapper=dmp",
+        "hydra.searchpath=[file://examples/custom_regime/conf]",
+        "regime=map_then_action",
+        *TINY_REGIME,
+        f"hydra.run.dir={run}",
+        tmp=tmp_path,
+        pythonpath="examples/custom_regime",
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["regime"] == "map_then_action"
+    assert set(metrics["stages"]) == {"pretrain", "map_train", "action_train"}
+    assert metrics["coverage_oracle_expert"] > 0
+    # a misspelt stage key of the user's schema-less YAML is refused when it is typed
+    bad = _train(
+        "mapper=dmp",
+        "hydra.searchpath=[file://examples/custom_regime/conf]",
+        "regime=map_then_action",
+        "+regime.map_train.epocs=3",
+        f"hydra.run.dir={tmp_path / 'bad'}",
+        tmp=tmp_path,
+        pythonpath="examples/custom_regime",
+    )
+    assert bad.returncode != 0 and "epocs" in bad.stderr
+
+
+def test_custom_mapper_example_composes_and_plans(tmp_path: Path, monkeypatch) -> None:
+    import torch
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from d2coplan.configs import config_dir, register_configs
+    from d2coplan.hydra_config import load
+    from d2coplan.mappers import MAPPERS, MappedPlanner, OracleMapper, build
+    from d2coplan.planners import DecentralizedGreedy, Expert, RandomPlanner
+    from d2coplan.world import WorldConfig, coverage
+    from d2coplan.world.motion import sample_episodes
+
+    monkeypatch.syspath_prepend(str(ROOT / "examples" / "custom_mapper"))
+    register_configs()
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(str(config_dir()), version_base="1.3"):
+            cfg = compose(
+                "config",
+                overrides=[
+                    f"hydra.searchpath=[file://{ROOT / 'examples/custom_mapper/conf'}]",
+                    "mapper=last_seen",
+                ],
+            )
+        run = load(cfg)
+        assert type(run.mapper).__name__ == "LastSeenConfig"
+        world = WorldConfig(grid=40, step=8, sensing_range=3, comm_range=12.0, moving=True)
+        mapper = build(run.mapper, world)
+        episodes = sample_episodes(world, 8, 5, torch.Generator().manual_seed(0))
+        truth = episodes.next_scenes
+        got = coverage(
+            world, truth, MappedPlanner(mapper, DecentralizedGreedy(world), world)(episodes)
+        )
+        rnd = coverage(world, truth, RandomPlanner(world, seed=0)(truth))
+        best = coverage(
+            world, truth, MappedPlanner(OracleMapper(world), Expert(world), world)(episodes)
+        )
+        assert got.float().mean() > rnd.float().mean()
+        assert got.float().mean() <= best.float().mean() * 1.05
+    finally:
+        MAPPERS.pop("last_seen", None)
+        GlobalHydra.instance().clear()

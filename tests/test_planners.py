@@ -119,7 +119,8 @@ def test_greedy_inactive_robots_keep_action_zero() -> None:
 
 def test_make_planner_unknown_name() -> None:
     with pytest.raises(
-        ValueError, match=r"unknown planner 'greedy'; allowed: \['dg', 'expert', 'random'\]"
+        ValueError,
+        match=r"unknown planner 'greedy'; allowed: \['d2coplan', 'dg', 'expert', 'expert_loop', 'random'\]",
     ):
         make_planner("greedy", PAPER)
     assert isinstance(make_planner("dg", PAPER), DecentralizedGreedy)

@@ -11,26 +11,22 @@ from pathlib import Path
 
 import pytest
 import torch
-from omegaconf import OmegaConf
 
-from d2coplan.configs import config_dir
 from d2coplan.data.moving import generate_moving
+from d2coplan.mappers import DMPMapperConfig
 from d2coplan.nn import D2CoPlan
 from d2coplan.nn.dmp import DMP, DMPPlanner
 from d2coplan.regimes import (
-    DMPOptions,
-    MovingDataOptions,
+    REGIMES,
+    MovingDataConfig,
     RegimeContext,
-    RegimeOptions,
-    StageOptions,
     chain_action_loss,
-    frozen,
-    joint,
+    map_loss,
     pretrain_planner,
-    regime_options,
     run_context,
-    separate,
+    truth_action_loss,
 )
+from d2coplan.training import TrainConfig
 from d2coplan.world import WorldConfig
 
 CFG = WorldConfig(grid=40, sensing_range=3, step=8, comm_range=10.0, moving=True)
@@ -47,20 +43,17 @@ def _planner() -> D2CoPlan:
 
 
 def _ctx(data, tmp_path: Path, name: str, **kw) -> RegimeContext:
-    stage = StageOptions(epochs=2, batch_size=3, lr=1e-2)
-    opts = RegimeOptions(
-        name=name,
-        data=MovingDataOptions(n_scenes=10, n_robots=N_ROBOTS),
-        pretrain=stage,
-        map_train=stage,
-        action_train=stage,
-        eval_batch_size=4,
-    )
+    stage = TrainConfig(epochs=2, batch_size=3, lr=1e-2)
+    cls = REGIMES[name].config
+    stages = {
+        f: stage for f in ("pretrain", "map_train", "action_train") if f in cls.__dataclass_fields__
+    }
+    opts = cls(data=MovingDataConfig(n_scenes=10, n_robots=N_ROBOTS), eval_batch_size=4, **stages)
     return RegimeContext(
         world=CFG,
         data=data,
         options=opts,
-        dmp_options=DMPOptions(),
+        dmp_options=DMPMapperConfig(),
         make_planner=_planner,
         output_dir=tmp_path,
         logger="none",
@@ -83,7 +76,7 @@ def test_frozen_planner_bit_for_bit_and_no_gradient(data, tmp_path: Path) -> Non
     before = _state(planner)
     ctx.pretrained_planner = planner
     dmp_init = _fresh_dmp(ctx)
-    trained = frozen(ctx)
+    trained = REGIMES["frozen"].train(ctx)
     assert trained.planner is planner
     after = planner.state_dict()
     assert all(torch.equal(before[k], after[k]) for k in before), "frozen planner changed"
@@ -95,7 +88,7 @@ def test_frozen_planner_bit_for_bit_and_no_gradient(data, tmp_path: Path) -> Non
 
 def test_frozen_pretrains_when_no_checkpoint(data, tmp_path: Path) -> None:
     ctx = _ctx(data, tmp_path, "frozen")
-    trained = frozen(ctx)
+    trained = REGIMES["frozen"].train(ctx)
     assert {"pretrain", "action_train"} <= set(ctx.stages)
     assert not any(p.requires_grad for p in trained.planner.parameters())
 
@@ -105,7 +98,7 @@ def test_joint_trains_both_and_gradient_reaches_first_dmp_layer(data, tmp_path: 
     torch.manual_seed(ctx.seed)
     planner_init = _state(_planner())
     dmp_init = _fresh_dmp(ctx)
-    trained = joint(ctx)
+    trained = REGIMES["joint"].train(ctx)
     assert set(ctx.stages) == {"action_train"}
     p_after, d_after = trained.planner.state_dict(), trained.dmp.state_dict()
     assert any(not torch.equal(planner_init[k], p_after[k]) for k in planner_init)
@@ -120,24 +113,69 @@ def test_joint_trains_both_and_gradient_reaches_first_dmp_layer(data, tmp_path: 
 
 
 def test_separate_planner_ignores_a_nan_dmp(data, tmp_path: Path, monkeypatch) -> None:
+    """A NaN map predictor stops its own stage with an error and never touches the planner."""
     ref_ctx = _ctx(data, tmp_path / "ref", "separate")
-    reference = _state(pretrain_planner(ref_ctx))
+    planner = pretrain_planner(ref_ctx)
+    reference = _state(planner)
 
     def nan_forward(self, x, pos=None):
         return torch.full((x.shape[0], 2, *x.shape[2:]), math.nan) + 0 * self.net[0].bias.sum()
 
     monkeypatch.setattr(DMP, "forward", nan_forward)
-    ctx = _ctx(data, tmp_path / "nan", "separate")
-    trained = separate(ctx)
-    assert math.isnan(ctx.stages["map_train"]["best_val_loss"])  # the DMP really was NaN
-    after = trained.planner.state_dict()
+    ctx = _ctx(data, tmp_path / "nan", "separate", pretrained_planner=planner)
+    with pytest.raises(FloatingPointError, match="non-finite training loss"):
+        REGIMES["separate"].train(ctx)
+    after = planner.state_dict()
     assert all(torch.equal(reference[k], after[k]) for k in reference)
     assert all(torch.isfinite(v).all() for v in after.values())
 
 
+@pytest.mark.parametrize("name", sorted(REGIMES))
+def test_regime_changes_only_its_learnable_set(data, tmp_path: Path, name: str) -> None:
+    """Given a pre-trained planner, a regime that reuses it leaves it bit for bit; every DMP tensor
+    learns; a regime that trains its own planner returns a different one."""
+    torch.manual_seed(3)
+    given = _planner()
+    before = _state(given)
+    ctx = _ctx(data, tmp_path, name, pretrained_planner=given)
+    dmp_init = _fresh_dmp(ctx)
+    trained = REGIMES[name].train(ctx)
+    if REGIMES[name].uses_pretrained_planner:
+        assert trained.planner is given
+        assert all(torch.equal(before[k], v) for k, v in given.state_dict().items())
+    else:
+        assert trained.planner is not given
+    assert all(not torch.equal(dmp_init[k], v) for k, v in trained.dmp.state_dict().items())
+
+
+@pytest.mark.parametrize("name", sorted(REGIMES))
+def test_regime_gradient_reaches_every_learnable_parameter(data, name: str, tmp_path: Path) -> None:
+    """Each stage's loss puts a nonzero gradient on every parameter that stage trains."""
+    ctx = _ctx(data, tmp_path, name)
+    batch = next(data.batches(torch.arange(4), 4))
+    planner, dmp = _planner(), ctx.make_dmp()
+    stage_losses = {
+        "pretrain": (truth_action_loss(planner), [planner]),
+        "map_train": (map_loss(dmp, (1.0, 10.0)), [dmp]),
+    }
+    chain = DMPPlanner(dmp, planner)
+    learn_planner = not REGIMES[name].uses_pretrained_planner
+    stage_losses["action_train"] = (
+        chain_action_loss(chain),
+        [dmp, planner] if learn_planner else [dmp],
+    )
+    for stage in ctx.options.stages():
+        loss_fn, modules = stage_losses[stage]
+        chain.zero_grad(set_to_none=True)
+        loss_fn(batch)[0].backward()
+        for m in modules:
+            for pname, p in m.named_parameters():
+                assert p.grad is not None and p.grad.abs().sum() > 0, (stage, pname)
+
+
 def test_run_context_writes_metrics(data, tmp_path: Path) -> None:
     ctx = _ctx(data, tmp_path, "separate")
-    ctx.options.pretrain = ctx.options.map_train = StageOptions(epochs=1, batch_size=6)
+    ctx.options.pretrain = ctx.options.map_train = TrainConfig(epochs=1, batch_size=6)
     metrics, _, per = run_context(ctx)
     on_disk = json.loads((tmp_path / "metrics.json").read_text())
     for key in (
@@ -160,16 +198,28 @@ def test_run_context_writes_metrics(data, tmp_path: Path) -> None:
     assert (tmp_path / "dmp.pt").is_file() and (tmp_path / "planner.pt").is_file()
 
 
-def test_regime_yamls_parse_and_typos_fail() -> None:
-    for name in ("separate", "joint", "frozen"):
-        node = OmegaConf.load(config_dir() / "regime" / f"{name}.yaml")
-        node.data.cache_dir = None
-        assert regime_options(node).name == name
-    bad = OmegaConf.load(config_dir() / "regime" / "frozen.yaml")
-    bad.data.cache_dir = None
-    bad.action_train.epocs = 3
-    with pytest.raises(ValueError, match="regime.action_train.epocs"):
-        regime_options(bad)
+def test_regime_yamls_compose_typed_and_typos_fail(hydra_conf) -> None:
+    from hydra import compose
+    from hydra.errors import ConfigCompositionException
+    from omegaconf import OmegaConf
+
+    for name, entry in REGIMES.items():
+        cfg = compose("config", overrides=[f"regime={name}", "data.cache_dir=null"])
+        regime = OmegaConf.to_object(cfg.regime)
+        assert isinstance(regime, entry.config) and regime.name == name
+        assert set(regime.stages()) and all(
+            isinstance(v, TrainConfig) for v in regime.stages().values()
+        )
+    with pytest.raises(ConfigCompositionException, match="epocs"):
+        compose("config", overrides=["regime=frozen", "regime.action_train.epocs=3"])
+    with pytest.raises(ConfigCompositionException, match="lr"):
+        compose("config", overrides=["regime=frozen", "regime.action_train.lr=abc"])
+
+
+def test_regime_registry_equals_its_yaml_folder() -> None:
+    from d2coplan.configs import config_dir
+
+    assert {p.stem for p in (config_dir() / "regime").glob("*.yaml")} == set(REGIMES)
 
 
 @pytest.mark.slow
@@ -210,18 +260,16 @@ def test_design_card_command_writes_metrics(tmp_path: Path) -> None:
     assert "| map IoU (test) |" in proc.stdout
 
 
-def test_experiment_config_composes() -> None:
-    from hydra import compose, initialize_config_dir
+def test_experiment_config_composes(hydra_conf) -> None:
+    from hydra import compose
 
-    from d2coplan.configs import register_configs
-    from d2coplan.experiments.dmp import _options, regime_cfg
+    from d2coplan.experiments.dmp import _options, regime_config
 
-    register_configs()
-    with initialize_config_dir(str(config_dir()), version_base="1.3"):
-        cfg = compose("config", overrides=["experiment=dmp", "data.cache_dir=/tmp/x"])
+    cfg = compose("config", overrides=["experiment=dmp", "data.cache_dir=/tmp/x"])
     assert cfg.evaluate.kind == "dmp" and cfg.mapper.name == "dmp"
     opts = _options(cfg.evaluate)
     assert opts.regimes == ["separate", "joint", "frozen"]
     for name in opts.regimes:
-        r = regime_options(regime_cfg(cfg, name, opts).regime)
+        r = regime_config(cfg, name, opts)
+        assert isinstance(r, REGIMES[name].config)
         assert r.name == name and r.data.cache_dir == "/tmp/x"

@@ -16,6 +16,7 @@ from hydra import compose
 from conftest import TINY_TRAIN, TINY_WORLD
 from d2coplan.configs import register_configs
 from d2coplan.data import generate
+from d2coplan.nn import read_checkpoint
 from d2coplan.training import TrainOptions, cross_entropy_loss, fit
 from d2coplan.world import WorldConfig
 
@@ -49,7 +50,7 @@ def tiny_data():
 
 def _fit(ds, tr, va, out, epochs=3, resume=False, callbacks=()):
     model = _tiny_model()
-    opts = TrainOptions(epochs=epochs, lr=1e-2, seed=5, resume=resume, progress=False)
+    opts = TrainOptions(epochs=epochs, lr=1e-2, resume=resume, progress=False)
     result = fit(
         model,
         cross_entropy_loss(model),
@@ -58,12 +59,13 @@ def _fit(ds, tr, va, out, epochs=3, resume=False, callbacks=()):
         opts,
         out,
         callbacks=callbacks,
+        seed=5,
     )
     return model, result
 
 
 def _last_weights(out: Path) -> dict:
-    return torch.load(out / "last.pt", weights_only=True)["model"]
+    return read_checkpoint(out / "last.pt", "train_state")["state"]["model"]
 
 
 def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny_data, tmp_path):
@@ -79,7 +81,7 @@ def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny_data, tmp_pa
 
     with pytest.raises(Stop):
         _fit(ds, tr, va, tmp_path / "b", callbacks=[stop_after_2])
-    assert torch.load(tmp_path / "b" / "last.pt", weights_only=True)["epoch"] == 2
+    assert read_checkpoint(tmp_path / "b" / "last.pt")["state"]["epoch"] == 2
     _, resumed = _fit(ds, tr, va, tmp_path / "b", resume=True)
     assert resumed.resumed_from == 2 and len(resumed.history) == 3
 
@@ -92,7 +94,7 @@ def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny_data, tmp_pa
     # and the run without resume really differs from one with another seed (the test can fail)
     model_c = _tiny_model()
     torch.manual_seed(0)
-    opts = TrainOptions(epochs=3, lr=1e-2, seed=6, progress=False)
+    opts = TrainOptions(epochs=3, lr=1e-2, progress=False)
     fit(
         model_c,
         cross_entropy_loss(model_c),
@@ -100,6 +102,7 @@ def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny_data, tmp_pa
         lambda: ds.batches(va, 4),
         opts,
         tmp_path / "c",
+        seed=6,
     )
     wc = _last_weights(tmp_path / "c")
     assert any(not torch.equal(wa[k], wc[k]) for k in wa)
@@ -111,7 +114,7 @@ def test_fit_keeps_the_best_validation_weights(tiny_data, tmp_path):
     losses = [h["val_loss"] for h in result.history]
     assert result.best_val_loss == min(losses)
     assert result.best_epoch == 1 + losses.index(min(losses))
-    best = torch.load(result.best_path, weights_only=True)
+    best = read_checkpoint(result.best_path, "best")["state"]
     assert best["epoch"] == result.best_epoch
     for k, v in model.state_dict().items():
         assert torch.equal(v, best["model"][k])
@@ -177,7 +180,7 @@ def test_train_command_writes_metrics(tmp_path):
     from d2coplan.nn import load_model
 
     model, extra = load_model(metrics["checkpoint"])
-    assert extra["world_config"]["grid"] == 40 and model.grid == 40
+    assert extra["world"]["grid"] == 40 and model.grid == 40
     assert (run / "best.pt").is_file() and (run / "last.pt").is_file()
     # the cache lives where data.cache_dir says, not in Hydra's run dir
     assert list((tmp_path / "cache").glob("*.pt"))
@@ -211,11 +214,11 @@ def test_optuna_multirun_writes_one_dir_per_job_and_optimises_the_return(tmp_pat
 
 
 def test_bad_planner_name_errors_listing_the_planners(hydra_conf, tmp_path):
-    from d2coplan.train import run
+    from d2coplan.hydra_config import check_planner, load
 
-    cfg = compose("config", overrides=["planner.name=gnnn", *TINY])
-    with pytest.raises(ValueError, match=r"allowed planners: \['gnn', 'expert', 'dg', 'random'\]"):
-        run(cfg, tmp_path)
-    cfg = compose("config", overrides=["planner=expert", *TINY[:2]])
-    with pytest.raises(ValueError, match="needs planner=gnn"):
-        run(cfg, tmp_path)
+    run = load(compose("config", overrides=["planner.name=gnnn", *TINY]))
+    with pytest.raises(ValueError, match=r"unknown planner 'gnnn'; allowed: \['d2coplan', 'dg'"):
+        check_planner(run, learned=True)
+    run = load(compose("config", overrides=["planner=expert", *TINY[:2]]))
+    with pytest.raises(ValueError, match="needs planner=d2coplan"):
+        check_planner(run, learned=True)

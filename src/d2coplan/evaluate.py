@@ -1,13 +1,13 @@
-"""Evaluate planners: ``python -m d2coplan.evaluate [evaluate=<kind>] [overrides]``.
+"""Evaluate planners: ``python -m d2coplan.evaluate [experiment=<preset>] [overrides]``.
 
-Dispatches on ``cfg.evaluate.kind`` to ``d2coplan.experiments.<kind>.run(cfg, output_dir)``
-(``scaling`` = the paper's Fig. 4/5; other engineers add ``rollout`` and ``dmp``). Everything is
-written under Hydra's run dir, plus ``evaluate.json`` with what the experiment returned.
+Runs the registered experiment named by ``evaluate.kind`` (:data:`d2coplan.experiments.EXPERIMENTS`:
+scaling = the paper's Fig. 4/5, rollout, generalization = Tables I/II, dmp = Fig. 6/7, report).
+Everything is written under Hydra's run dir, plus ``evaluate.json`` with what the experiment
+returned.
 """
 
 from __future__ import annotations
 
-import logging
 from pathlib import Path
 from typing import Any
 
@@ -16,9 +16,9 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from .configs import config_dir, register_configs
+from .hydra_config import load
 from .io import atomic_write_json
 
-log = logging.getLogger(__name__)
 register_configs()
 
 RESULT_FILE = "evaluate.json"
@@ -28,6 +28,7 @@ def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
     """Run the experiment ``cfg.evaluate.kind`` and write ``evaluate.json`` into ``output_dir``."""
     from . import experiments
 
+    load(cfg)  # every value checked (typed) before any work
     result = experiments.run(str(cfg.evaluate.kind), cfg, output_dir)
     atomic_write_json(result, Path(output_dir) / RESULT_FILE)
     return result

@@ -98,7 +98,7 @@ def digest(payload: Any) -> str:
 
 def planner_key_payload(cfg: DictConfig) -> dict[str, Any]:
     """Everything that determines a trained planner of ``cfg`` (world, data, planner, train, seed)."""
-    from .configs import world_config
+    from .hydra_config import world_config
 
     data = _strip(_plain(cfg.data), ("cache_dir",))
     planner = _strip(_plain(cfg.planner), ("checkpoint",))
@@ -121,7 +121,7 @@ def planner_key(cfg: DictConfig) -> str:
 
 def cache_root(cfg: DictConfig | None = None, cache_dir: str | os.PathLike | None = None) -> Path:
     """``cache_dir`` if given, else ``<data.cache_dir>`` (``.cache/d2coplan`` when null)."""
-    from .configs import resolve_path
+    from .paths import resolve_path
 
     if cache_dir is not None:
         return resolve_path(str(cache_dir))
@@ -212,8 +212,9 @@ def train_or_reuse(
     cfg: DictConfig, cache_dir: str | os.PathLike | None = None, label: str = ""
 ) -> Reuse:
     """The planner that ``cfg`` trains: from the cache when its key is there, else trained now."""
-    from .train import METRICS_FILE, train_planner
-    from .train import PLANNER_FILE as TRAIN_PLANNER_FILE
+    from .hydra_config import train_from_cfg as train_planner
+    from .pipeline import METRICS_FILE
+    from .pipeline import PLANNER_FILE as TRAIN_PLANNER_FILE
 
     payload = planner_key_payload(cfg)
     key = digest(payload)

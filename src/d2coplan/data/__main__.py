@@ -8,9 +8,11 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from ..configs import config_dir
+from ..configs import config_dir, register_configs
 from ..world import WorldConfig
 from .dataset import load_or_generate
+
+register_configs()
 
 
 def _size(path: Path) -> str:

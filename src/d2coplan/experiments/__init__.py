@@ -1,30 +1,52 @@
-"""Evaluation experiments: ``d2coplan.experiments.<kind>.run(cfg, output_dir) -> dict``.
+"""Evaluation experiments and their registry: ``python -m d2coplan.evaluate experiment=<preset>``.
 
-``python -m d2coplan.evaluate evaluate=<kind>`` imports the module named by ``cfg.evaluate.kind``
-and calls its ``run``; adding an experiment is adding a module here and a ``conf/evaluate`` option.
+Each experiment is a module with a config dataclass (the schema of ``conf/evaluate/<name>.yaml``)
+and ``run(cfg, output_dir) -> dict``; :data:`EXPERIMENTS` lists them. Presets in
+``conf/experiment/`` only select an ``evaluate`` option and override values (Hydra's
+"configuring experiments" pattern). Adding an experiment: a module, one registry entry, one YAML.
 """
 
 from __future__ import annotations
 
 import importlib
-import pkgutil
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
+
+from .dmp import DMPExperimentOptions
+from .generalization import GeneralizationOptions
+from .report import ReportConfig
+from .rollout import RolloutOptions
+from .scaling import ScalingConfig
+
+
+class Experiment(NamedTuple):
+    """A registry entry: the ``evaluate`` schema and the module whose ``run`` executes it."""
+
+    config: type
+    module: str
+
+
+EXPERIMENTS: dict[str, Experiment] = {
+    "scaling": Experiment(ScalingConfig, f"{__name__}.scaling"),
+    "rollout": Experiment(RolloutOptions, f"{__name__}.rollout"),
+    "generalization": Experiment(GeneralizationOptions, f"{__name__}.generalization"),
+    "dmp": Experiment(DMPExperimentOptions, f"{__name__}.dmp"),
+    "report": Experiment(ReportConfig, f"{__name__}.report"),
+}
+"""``evaluate.kind`` -> its entry (the ConfigStore schema is ``evaluate/<name>_schema``)."""
 
 
 def available() -> list[str]:
-    """Names of the experiment modules in this package."""
-    return sorted(m.name for m in pkgutil.iter_modules(__path__) if not m.name.startswith("_"))
+    """Names of the registered experiments."""
+    return sorted(EXPERIMENTS)
 
 
 def run(kind: str, cfg: Any, output_dir: str | Path) -> dict:
-    """Import ``d2coplan.experiments.<kind>`` and return its ``run(cfg, output_dir)``."""
-    if kind not in available():
+    """Run the experiment ``kind`` on config ``cfg`` into ``output_dir``."""
+    if kind not in EXPERIMENTS:
         raise ValueError(f"unknown evaluate.kind={kind!r}; allowed: {available()}")
-    module = importlib.import_module(f"{__name__}.{kind}")
-    if not hasattr(module, "run"):
-        raise AttributeError(f"d2coplan.experiments.{kind} has no run(cfg, output_dir) function")
+    module = importlib.import_module(EXPERIMENTS[kind].module)
     return module.run(cfg, Path(output_dir))
 
 
-__all__ = ["available", "run"]
+__all__ = ["EXPERIMENTS", "Experiment", "available", "run"]

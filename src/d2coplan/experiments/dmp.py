@@ -27,9 +27,10 @@ import torch
 from matplotlib.figure import Figure
 from omegaconf import DictConfig, OmegaConf
 
-from ..configs import check_keys, config_dir, plain_dict
+from ..hydra_config import check_keys, compose, parts, plain_dict, typed
 from ..io import atomic_write_text
-from ..regimes import REGIMES, context_from_cfg, pretrain_planner, run_context
+from ..mappers import DMPMapperConfig
+from ..regimes import REGIMES, make_context, pretrain_planner, run_context
 
 log = logging.getLogger(__name__)
 
@@ -74,20 +75,44 @@ def _options(node: Any) -> DMPExperimentOptions:
     return opts
 
 
-def regime_cfg(cfg: DictConfig, name: str, opts: DMPExperimentOptions) -> DictConfig:
-    """``cfg`` with ``regime`` = ``conf/regime/<name>.yaml`` + the experiment's shared data and
-    pre-training stage + ``evaluate.overrides[name]``, interpolations resolved against ``cfg``."""
-    root = OmegaConf.create(OmegaConf.to_container(cfg, resolve=False))
-    OmegaConf.set_struct(root, False)
-    node = OmegaConf.load(config_dir() / "regime" / f"{name}.yaml")
-    shared = {}
+def regime_config(cfg: DictConfig, name: str, opts: DMPExperimentOptions):
+    """The typed config of regime ``name`` (``conf/regime/<name>.yaml``, composed through Hydra)
+    with the experiment's shared data and pre-training stage and ``evaluate.overrides[name]``."""
+    cache = cfg.data.get("cache_dir")
+    composed = compose([f"regime={name}", f"data.cache_dir={'null' if cache is None else cache}"])
+    node = OmegaConf.create(OmegaConf.to_container(composed.regime, resolve=True))
+    shared: dict[str, Any] = {}
     if opts.data is not None:
         shared["data"] = opts.data
     if opts.pretrain is not None and "pretrain" in node:
         shared["pretrain"] = opts.pretrain
     node = OmegaConf.merge(node, shared, opts.overrides.get(name, {}))
-    root.regime = node
-    return root
+    return typed(node, REGIMES[name].config)
+
+
+def regime_context(cfg: DictConfig, name: str, opts: DMPExperimentOptions, output_dir: Path, data):
+    """The :class:`~d2coplan.regimes.RegimeContext` of regime ``name`` on the run's world/planner."""
+    from ..pipeline import build_model, load_planner, resolve_device
+
+    p = parts(cfg)
+    world, planner = p["world"], p["planner"]
+    pretrained = None
+    if planner.checkpoint:
+        from ..paths import resolve_path
+
+        pretrained = load_planner(resolve_path(planner.checkpoint), world)
+    return make_context(
+        world,
+        regime_config(cfg, name, opts),
+        typed(cfg.mapper, DMPMapperConfig),
+        lambda: build_model(planner, world),
+        output_dir,
+        train=p["train"],
+        seed=p["seed"],
+        device=resolve_device(p["device"]),
+        data=data,
+        pretrained_planner=pretrained,
+    )
 
 
 def _boxplot(ax, data: dict[str, list[float]], title: str) -> None:
@@ -147,9 +172,9 @@ def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
     data = None
     for name in opts.regimes:
         # the same episodes for every regime (generated or loaded once)
-        ctx = context_from_cfg(regime_cfg(cfg, name, opts), output_dir / name, data=data)
+        ctx = regime_context(cfg, name, opts, output_dir / name, data)
         data = ctx.data
-        if name in ("separate", "frozen"):
+        if REGIMES[name].uses_pretrained_planner:
             if shared_planner is None:
                 shared_planner = ctx.pretrained_planner  # planner.checkpoint
             if shared_planner is None:

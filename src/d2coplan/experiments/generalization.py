@@ -30,8 +30,9 @@ import torch
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
-from ..configs import check_keys, plain_dict, resolve_path, world_config
+from ..hydra_config import check_keys, plain_dict, world_config
 from ..io import atomic_write_text
+from ..paths import resolve_path
 
 log = logging.getLogger(__name__)
 

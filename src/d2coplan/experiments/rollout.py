@@ -24,8 +24,9 @@ from typing import Any
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from ..configs import resolve_path, world_config
+from ..hydra_config import world_config
 from ..io import atomic_write_text
+from ..paths import resolve_path
 
 log = logging.getLogger(__name__)
 

@@ -28,14 +28,16 @@ import logging
 import statistics
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import torch
 from omegaconf import DictConfig
 
-from ..configs import resolve_path, world_config
+from ..hydra_config import world_config
 from ..io import atomic_write_text
+from ..paths import resolve_path
 
 log = logging.getLogger(__name__)
 
@@ -43,6 +45,20 @@ log = logging.getLogger(__name__)
 #: kind of implementation): the same actions as ``expert`` (tested), timed only.
 PLANNERS = ("expert", "dg", "random", "d2coplan", "expert_loop")
 CONVENTIONS = ("team_s", "per_robot_s", "paper_s")
+
+
+@dataclass
+class ScalingConfig:
+    """``conf/evaluate/scaling.yaml``: the paper's Fig. 4 and Fig. 5."""
+
+    kind: str = "scaling"
+    n_robots: list[int] = field(default_factory=lambda: [4, 6, 8, 10, 20, 30, 40, 50])
+    trials: int = 20
+    timing_trials: int = 5
+    planners: list[str] = field(default_factory=lambda: list(PLANNERS))
+    batch_size: int = 100
+    seed: int = 1234
+    train_if_missing: bool = True
 
 
 def learned_planner(cfg: DictConfig, output_dir: Path, world) -> tuple[Any, Path]:
@@ -57,15 +73,15 @@ def learned_planner(cfg: DictConfig, output_dir: Path, world) -> tuple[Any, Path
                 "written by python -m d2coplan.train), set evaluate.train_if_missing=true, or drop "
                 "d2coplan from evaluate.planners"
             )
-        from ..train import train_planner
+        from ..hydra_config import train_from_cfg
 
         log.warning("planner.checkpoint is null: training a D2CoPlan first (into %s)", output_dir)
-        metrics = train_planner(cfg, output_dir / "train")
+        metrics = train_from_cfg(cfg, output_dir / "train")
         path = metrics["checkpoint"]
     path = resolve_path(path)
     if not path.is_file():
         raise FileNotFoundError(f"planner.checkpoint={path} does not exist")
-    from ..train import resolve_device
+    from ..pipeline import resolve_device
 
     device = resolve_device(str(cfg.device))
     return LearnedPlanner.from_checkpoint(path, world_config=world, device=device), path

@@ -1,12 +1,15 @@
-"""The planner protocol and a registry of the built-in planners."""
+"""The planner protocol, the planners' config schemas and the one name -> planner registry."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Protocol, runtime_checkable
+import warnings
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
 
 import torch
 
+from ..nn.configs import HeadConfig
 from ..world import Scenes, WorldConfig
 
 
@@ -17,15 +20,116 @@ class Planner(Protocol):
     def __call__(self, scenes: Scenes) -> torch.Tensor: ...
 
 
-def _registry() -> dict[str, Callable[..., Planner]]:
-    from .classical import DecentralizedGreedy, Expert, RandomPlanner
+@dataclass
+class GNNSchema:
+    """The aggregator: graph layers of these widths over the communication graph."""
 
-    return {"expert": Expert, "dg": DecentralizedGreedy, "random": RandomPlanner}
+    features: list[int] = field(default_factory=lambda: [512, 128])  # widths of the graph layers
+    k_hops: int = 1  # K: communication hops per layer (K + 1 filter taps)
+    layer: Any = "???"  # the planner/gnn/layer group: a partial of any MessagePassing class
+
+    def __post_init__(self) -> None:
+        bad = [f for f in self.features if isinstance(f, bool) or not isinstance(f, int) or f < 1]
+        if not self.features or bad:
+            raise ValueError(
+                f"planner.gnn.features={list(self.features)} is out of range; allowed: a non-empty "
+                "list of widths >= 1"
+            )
+        if isinstance(self.k_hops, bool) or not isinstance(self.k_hops, int) or self.k_hops < 0:
+            raise ValueError(f"planner.gnn.k_hops={self.k_hops} is out of range; allowed: >= 0")
 
 
-def make_planner(name: str, config: WorldConfig, **kwargs) -> Planner:
-    """Build a classical planner by name (``expert``, ``dg``, ``random``)."""
-    reg = _registry()
-    if name not in reg:
-        raise ValueError(f"unknown planner {name!r}; allowed: {sorted(reg)}")
-    return reg[name](config, **kwargs)
+@dataclass
+class D2CoPlanSchema:
+    """``planner=d2coplan``: encoder -> graph layers -> head."""
+
+    name: str = "d2coplan"  # registry key (gnn is an alias)
+    checkpoint: str | None = None  # a trained planner.pt (evaluate, regimes); None: train one
+    encoder: Any = "???"  # the planner/encoder group: a partial of an encoder class
+    gnn: GNNSchema = field(default_factory=GNNSchema)
+    head: HeadConfig = field(default_factory=HeadConfig)
+    dropout: float = 0.2  # dropout after the GNN
+    trusted_modules: list[str] = field(
+        default_factory=list
+    )  # your own modules a checkpoint may use
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= float(self.dropout) < 1.0:
+            raise ValueError(f"planner.dropout={self.dropout} is out of range; allowed: [0, 1)")
+
+
+@dataclass
+class ClassicalPlannerSchema:
+    """``planner=expert|dg|random``: planners without parameters."""
+
+    name: str = "???"  # registry key
+    checkpoint: str | None = None  # unused (kept so that every planner takes the same CLI)
+
+
+PLANNER_SCHEMAS: dict[str, type] = {"d2coplan": D2CoPlanSchema, "classical": ClassicalPlannerSchema}
+"""ConfigStore schemas of ``conf/planner`` (``<key>_schema``)."""
+
+ALIASES = {"gnn": "d2coplan"}
+"""Former names, still accepted."""
+
+
+def _learned(world: WorldConfig, checkpoint: str | None = None, **kw: Any) -> Planner:
+    from .learned import LearnedPlanner
+
+    if checkpoint is None:
+        raise ValueError("planner d2coplan needs a checkpoint (planner.checkpoint=PATH/planner.pt)")
+    return LearnedPlanner.from_checkpoint(checkpoint, world, **kw)
+
+
+def _expert_loop(world: WorldConfig, **_: Any) -> Planner:
+    from .reference import expert_ref
+
+    return lambda scenes: expert_ref(world, scenes)
+
+
+def _classical(name: str) -> Callable[..., Planner]:
+    def make(world: WorldConfig, seed: int = 0, **_: Any) -> Planner:
+        from .classical import DecentralizedGreedy, Expert, RandomPlanner
+
+        cls = {"expert": Expert, "dg": DecentralizedGreedy, "random": RandomPlanner}[name]
+        return cls(world, seed=seed) if name == "random" else cls(world)
+
+    return make
+
+
+PLANNERS: dict[str, Callable[..., Planner]] = {
+    "expert": _classical("expert"),
+    "dg": _classical("dg"),
+    "random": _classical("random"),
+    "d2coplan": _learned,
+    "expert_loop": _expert_loop,
+}
+"""Planner name -> ``factory(world, checkpoint=, seed=, device=, trusted_modules=)``."""
+
+
+def canonical_name(name: str) -> str:
+    """The registry name of ``name`` (aliases resolved, with a deprecation warning)."""
+    if name in ALIASES:
+        warnings.warn(
+            f"planner name {name!r} is an alias of {ALIASES[name]!r}", DeprecationWarning, 2
+        )
+        return ALIASES[name]
+    if name not in PLANNERS:
+        raise ValueError(f"unknown planner {name!r}; allowed: {sorted(PLANNERS)}")
+    return name
+
+
+def make_planner(
+    name: str,
+    world: WorldConfig,
+    *,
+    checkpoint: str | None = None,
+    seed: int = 0,
+    device: str | torch.device = "cpu",
+    trusted_modules: Iterable[str] = (),
+) -> Planner:
+    """The planner registered as ``name`` for ``world`` (``d2coplan`` loads ``checkpoint``)."""
+    name = canonical_name(name)
+    if name == "d2coplan":
+        return _learned(world, checkpoint, device=device, trusted_modules=trusted_modules)
+    return PLANNERS[name](world, seed=seed)

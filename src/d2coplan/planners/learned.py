@@ -3,12 +3,37 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
+from typing import Any
 
 import torch
 
 from ..nn.checkpoint import load_model
 from ..nn.model import D2CoPlan
 from ..world import Scenes, WorldConfig
+
+INPUT_FIELDS = ("grid", "step", "sensing_range", "comm_range", "graph_shift")
+"""World fields that change a learned planner's inputs: a checkpoint runs only where they match."""
+
+
+def check_world(saved: dict[str, Any], world: WorldConfig, source: str, grid_free: bool) -> None:
+    """Raise naming every input-changing world field where ``world`` differs from ``saved``.
+
+    ``grid`` may differ when the model declares itself grid-free (e.g. the crop encoder).
+    """
+    diff = []
+    for key in INPUT_FIELDS:
+        if key == "grid" and grid_free:
+            continue
+        if key in saved and saved[key] != getattr(world, key):
+            diff.append(
+                f"world.{key}: trained with {saved[key]!r}, this run has {getattr(world, key)!r}"
+            )
+    if diff:
+        raise ValueError(
+            f"{source} was trained for another world ({'; '.join(diff)}); use a checkpoint trained "
+            "for this world, or run with the world it was trained for"
+        )
 
 
 class LearnedPlanner:
@@ -18,7 +43,7 @@ class LearnedPlanner:
         self, model: D2CoPlan, world_config: WorldConfig, device: str | torch.device = "cpu"
     ) -> None:
         grid = getattr(model, "grid", world_config.grid)
-        if grid != world_config.grid:
+        if grid != world_config.grid and not getattr(model, "grid_free", False):
             raise ValueError(
                 f"the model was built for grid={grid} but the WorldConfig has grid={world_config.grid}"
             )
@@ -49,14 +74,16 @@ class LearnedPlanner:
         path: str | os.PathLike,
         world_config: WorldConfig | None = None,
         device: str | torch.device = "cpu",
+        trusted_modules: Iterable[str] = (),
     ) -> LearnedPlanner:
-        """Load a checkpoint of ``d2coplan.nn.save_checkpoint``; the world defaults to the one in
-        ``extra["world_config"]`` (a ``WorldConfig.to_dict()``)."""
-        model, extra = load_model(path)
+        """Load a ``planner.pt``; the world defaults to the one it was trained for, and a given
+        world must match it in every input-changing field (:data:`INPUT_FIELDS`)."""
+        model, extra = load_model(path, trusted_modules=trusted_modules)
+        saved = extra.get("world", extra.get("world_config"))
         if world_config is None:
-            if "world_config" not in extra:
-                raise ValueError(
-                    f"checkpoint {path} has no extra['world_config']; pass world_config explicitly"
-                )
-            world_config = WorldConfig.from_dict(extra["world_config"])
+            if saved is None:
+                raise ValueError(f"checkpoint {path} has no world; pass world_config explicitly")
+            world_config = WorldConfig.from_dict(saved)
+        elif saved is not None:
+            check_world(saved, world_config, f"checkpoint {path}", model.grid_free)
         return cls(model, world_config, device)

@@ -1,0 +1,40 @@
+# Two commands from a fresh clone: `make train` (the default run) and `make test` (lint + tests).
+# Each creates .venv with the CPU torch wheel and the project when missing, and reuses it after.
+# ARGS passes overrides: make train ARGS="train.epochs=2 data.n_scenes=1000"
+
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.d2coplan-installed
+
+.PHONY: train test install wheel-check clean-venv
+
+$(STAMP): pyproject.toml
+	python3 -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet torch==2.13.0
+	$(PY) -m pip install --quiet -e ".[test]"
+	touch $(STAMP)
+
+install: $(STAMP)
+
+train: $(STAMP)
+	$(PY) -m d2coplan.train $(ARGS)
+
+test: $(STAMP)
+	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
+	$(PY) -m pytest $(ARGS)
+
+# a non-editable install of the built wheel, in a fresh venv, composes the default config
+wheel-check: $(STAMP)
+	rm -rf build/wheel-venv dist
+	$(PY) -m pip wheel --quiet --no-deps --wheel-dir dist .
+	python3 -m venv build/wheel-venv
+	build/wheel-venv/bin/python -m pip install --quiet torch==2.13.0
+	build/wheel-venv/bin/python -m pip install --quiet dist/*.whl
+	cd build && wheel-venv/bin/python -m d2coplan.train --cfg job > wheel-config.txt
+	grep -q "_target_: d2coplan.nn.CropMapEncoder" build/wheel-config.txt
+	@echo "wheel-check: the installed wheel composes the default config"
+
+clean-venv:
+	rm -rf $(VENV)

@@ -1,6 +1,0 @@
-# Small dataset for the default CPU run (a few minutes end to end); scenes are labelled by Expert.
-n_scenes: 8000  # scenes generated (60/20/20 train/val/test split)
-n_robots: 20  # robots per training scene (paper: 20)
-seed: 0  # dataset seed (independent of the model seed)
-cache_dir: ${oc.env:D2COPLAN_CACHE,.cache/d2coplan}  # cache folder; relative = to the launch dir
-chunk: 2000  # scenes labelled per chunk (part of the cache key)

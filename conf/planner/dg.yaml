@@ -1,2 +1,0 @@
-# DG: decentralized greedy over each robot's 1-hop neighbourhood.
-name: dg  # planner name (gnn | expert | dg | random)

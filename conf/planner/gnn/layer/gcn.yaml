@@ -1,3 +1,0 @@
-# PyG GCNConv (Kipf & Welling): one hop, symmetric normalisation with self-loops.
-_target_: torch_geometric.nn.GCNConv  # class called as layer(in_channels, out_channels, **kwargs)
-_partial_: true  # instantiate to a partial; D2CoPlan supplies the channel sizes

@@ -1,0 +1,32 @@
+# frozen: the planner is pre-trained on ground-truth next-step maps (or loaded from
+# planner.checkpoint) and frozen; only the DMP learns, from the unweighted action cross-entropy vs
+# Expert labels back-propagated through the frozen planner (fields of d2coplan.regimes.RegimeOptions).
+defaults:
+  - frozen_schema  # typed schema: misspelt or ill-typed keys fail at composition
+  - _self_
+
+name: frozen  # separate | joint | frozen
+data:  # moving-target episodes, Expert-labelled on the next-step truth (cached)
+  n_scenes: 800  # episodes generated (60/20/20 train/val/test)
+  n_robots: 20  # robots per episode (paper: 20)
+  seed: 0  # dataset seed (independent of the model seed)
+  chunk: 500  # episodes labelled per chunk (part of the cache key)
+  cache_dir: ${data.cache_dir}  # cache folder, shared with the static datasets
+pretrain:  # planner on ground-truth next-step maps (skipped when planner.checkpoint is set)
+  epochs: 8  # passes over the training episodes; the best-validation weights are kept
+  batch_size: 16  # episodes per batch (all their robots form one graph batch)
+  lr: 5.0e-3  # Adam learning rate at the start of the cosine schedule
+  weight_decay: 1.0e-5  # Adam weight decay
+  lr_min: 1.0e-6  # learning rate at the last epoch
+  train_scenes: null  # first k training episodes only (null: the whole train split)
+  val_scenes: null  # first k validation episodes only (null: the whole val split)
+action_train:  # DMP through the frozen planner (paper: 5 episodes of 20 robots, 2000 epochs)
+  epochs: 30  # passes over the training episodes; the best-validation weights are kept
+  batch_size: 16  # episodes per batch
+  lr: 1.0e-3  # Adam learning rate (at 5e-3 the DMP saturates to p = 1 on the whole window in a few epochs)
+  weight_decay: 1.0e-5  # Adam weight decay
+  lr_min: 1.0e-6  # learning rate at the last epoch
+  train_scenes: 48  # first k training episodes only (paper: 5)
+  val_scenes: 32  # first k validation episodes only
+eval_scenes: null  # test episodes scored (null: the whole test split)
+eval_batch_size: 16  # episodes per planner call while scoring

@@ -1,0 +1,23 @@
+# joint: DMP and planner trained together from scratch on the action loss through the chain
+# DMP -> planner (fields of d2coplan.regimes.RegimeOptions).
+defaults:
+  - joint_schema  # typed schema: misspelt or ill-typed keys fail at composition
+  - _self_
+
+name: joint  # separate | joint | frozen
+data:  # moving-target episodes, Expert-labelled on the next-step truth (cached)
+  n_scenes: 800  # episodes generated (60/20/20 train/val/test)
+  n_robots: 20  # robots per episode (paper: 20)
+  seed: 0  # dataset seed (independent of the model seed)
+  chunk: 500  # episodes labelled per chunk (part of the cache key)
+  cache_dir: ${data.cache_dir}  # cache folder, shared with the static datasets
+action_train:  # DMP and planner together on the action cross-entropy vs Expert labels
+  epochs: 6  # passes over the training episodes; the best-validation weights are kept
+  batch_size: 16  # episodes per batch (all their robots form one graph batch)
+  lr: 5.0e-3  # Adam learning rate at the start of the cosine schedule
+  weight_decay: 1.0e-5  # Adam weight decay
+  lr_min: 1.0e-6  # learning rate at the last epoch
+  train_scenes: null  # first k training episodes only (null: the whole train split)
+  val_scenes: null  # first k validation episodes only (null: the whole val split)
+eval_scenes: null  # test episodes scored (null: the whole test split)
+eval_batch_size: 16  # episodes per planner call while scoring

@@ -1,0 +1,95 @@
+"""Scoring planners: the one place that computes coverage ratios, and paired bootstrap intervals.
+
+A coverage ratio is the mean over scenes of (planner coverage / Expert coverage) on the same scenes.
+"A beats B" is reported with a paired bootstrap 95 % interval of the mean per-scene difference
+(:func:`paired_bootstrap`), resampling scenes, so both planners are always judged on the same ones.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+
+from .world import Scenes, WorldConfig, coverage
+
+
+def coverage_ratio(covered: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
+    """Per-scene ratio ``covered / reference`` (reference clamped to >= 1): float64 ``[B]``."""
+    return covered.double() / reference.double().clamp_min(1)
+
+
+def paired_bootstrap(
+    a: torch.Tensor | list[float],
+    b: torch.Tensor | list[float],
+    n_boot: int = 2000,
+    level: float = 0.95,
+    seed: int = 0,
+) -> dict[str, float]:
+    """Mean of ``a - b`` over paired scenes and its percentile bootstrap interval.
+
+    ``a``, ``b``: per-scene values ``[S]`` of two planners on the same scenes. Returns
+    ``{"mean", "low", "high", "n"}``; an interval above 0 means ``a`` beats ``b`` at that level.
+    """
+    a = torch.as_tensor(a, dtype=torch.float64)
+    b = torch.as_tensor(b, dtype=torch.float64)
+    if a.shape != b.shape or a.dim() != 1:
+        raise ValueError(
+            f"paired values must be two [S] tensors, got {list(a.shape)}, {list(b.shape)}"
+        )
+    if not 0 < level < 1:
+        raise ValueError(f"level={level} is out of range; allowed: (0, 1)")
+    d = a - b
+    n = d.numel()
+    if n == 0:
+        nan = float("nan")
+        return {"mean": nan, "low": nan, "high": nan, "n": 0}
+    g = torch.Generator().manual_seed(int(seed))
+    idx = torch.randint(0, n, (int(n_boot), n), generator=g)
+    means = d[idx].mean(1)
+    q = torch.tensor([(1 - level) / 2, 1 - (1 - level) / 2], dtype=torch.float64)
+    lo, hi = torch.quantile(means, q).tolist()
+    return {"mean": float(d.mean()), "low": float(lo), "high": float(hi), "n": int(n)}
+
+
+def format_interval(ci: dict[str, float], digits: int = 4) -> str:
+    """``"+0.0123 [+0.0100, +0.0150]"`` for a :func:`paired_bootstrap` result."""
+    f = f"{{:+.{digits}f}}"
+    return f"{f.format(ci['mean'])} [{f.format(ci['low'])}, {f.format(ci['high'])}]"
+
+
+@torch.no_grad()
+def score_planners(
+    world: WorldConfig,
+    batches: Any,
+    planners: dict[str, Any],
+    reference: str = "expert",
+) -> dict[str, list[float]]:
+    """Per-scene coverage of every planner on the same scenes.
+
+    ``batches`` yields ``(scenes, reference_actions)`` (``reference_actions`` may be ``None``: the
+    ``reference`` planner is then run); ``planners`` maps names to ``scenes -> long [B, N]``.
+    Returns ``{name: [coverage per scene]}`` including the reference.
+    """
+    per: dict[str, list[float]] = {reference: [], **{k: [] for k in planners if k != reference}}
+    for scenes, ref_actions in batches:
+        ref = ref_actions if ref_actions is not None else planners[reference](scenes)
+        per[reference] += coverage(world, scenes, ref).tolist()
+        for name, plan in planners.items():
+            if name != reference:
+                per[name] += coverage(world, scenes, plan(scenes)).tolist()
+    return per
+
+
+def ratios(per: dict[str, list[float]], reference: str = "expert") -> dict[str, torch.Tensor]:
+    """Per-scene ratio to ``reference`` for every planner of :func:`score_planners`' output."""
+    ref = torch.tensor(per[reference], dtype=torch.float64)
+    return {k: coverage_ratio(torch.tensor(v, dtype=torch.float64), ref) for k, v in per.items()}
+
+
+def scenes_of(dataset: Any, index: torch.Tensor, batch_size: int):
+    """``(scenes, expert actions)`` of a labelled dataset, ``batch_size`` scenes at a time."""
+    for i in range(0, len(index), batch_size):
+        idx = index[i : i + batch_size]
+        scenes: Scenes = dataset.scenes(idx)
+        yield scenes, dataset.actions(idx)

@@ -1,0 +1,142 @@
+"""Rendering ``REPORT.md``: the scale, the machine, every section, the trained and reused models."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from omegaconf import OmegaConf
+
+from .options import _group_node
+from .parts import Report, Section
+
+TITLES = {
+    "scaling": "Scaling with team size (paper Fig. 4 and Fig. 5)",
+    "table1": "Table I: generalization across team sizes",
+    "table2": "Table II: generalization across target density",
+    "dmp": "Prediction and planning (paper Fig. 6 and Fig. 7)",
+}
+
+
+def _scale_table(rep: Report, sections: list[Section]) -> str:
+    b, s = rep.base, rep.scale
+    g = rep._gen_options("n_robots", [1])
+    sc = OmegaConf.merge(_group_node("evaluate", "scaling"), s.scaling)
+    dmp_eval = dict(s.dmp.get("evaluate") or {})
+    dmp_data = dmp_eval.get("data") or {}
+    rows = [
+        ("world", f"grid {b.world.grid}, step {b.world.step}, sensing range "
+                  f"{b.world.sensing_range}, comm range {b.world.comm_range}", "grid 100, 20, 6, 20"),
+        ("training scenes per planner", f"{b.data.n_scenes} (60/20/20 split)", "40 000"),
+        ("epochs", f"{b.train.epochs}", "1 500"),
+        ("planner", f"encoder {str(b.planner.encoder._target_).rsplit('.', 1)[-1]} "
+                    f"{list(b.planner.encoder.channels)}, GNN "
+                    f"{list(b.planner.gnn.features)}", "full [4, 8, 16], GNN [512, 128]"),
+        ("scaling: team sizes x trials", f"{list(sc.n_robots)} x {sc.trials}", "4...50 x 1000"),
+        ("Tables I/II: trials per cell", f"{g.trials}", "1000"),
+        ("DMP episodes", f"{dmp_data.get('n_scenes', 'regime default')}", "5 training scenes"),
+        ("device", f"{b.device}", "GPU"),
+    ]  # fmt: skip
+    lines = ["| | this run | paper |", "|---|---|---|"]
+    lines += [f"| {a} | {v} | {p} |" for a, v, p in rows]
+    return "\n".join(lines)
+
+
+def render(rep: Report, sections: list[Section], machine: dict[str, Any], wall_s: float) -> str:
+    """The markdown of ``REPORT.md``."""
+    s = rep.scale
+    earlier = {}
+    for r in rep.reuses:
+        d = r if isinstance(r, dict) else r.to_dict()
+        if d["reused"]:
+            earlier.setdefault(d["key"], float(d["trained_s"]))
+    trained_now = {
+        (r if isinstance(r, dict) else r.to_dict())["key"]
+        for r in rep.reuses
+        if not (r if isinstance(r, dict) else r.to_dict())["reused"]
+    }
+    before = sum(v for k, v in earlier.items() if k not in trained_now)
+    extra = (
+        f" (plus {before / 60:.1f} min spent earlier training the reused models)" if before else ""
+    )
+    out = [
+        f"# {rep.opts.title}",
+        "",
+        f"Scale **{s.scale}**" + (f": {s.note}" if s.note else "") + ".",
+        f"Command: `{' '.join(['python -m d2coplan.evaluate', *_overrides()])}`  ",
+        f"Written {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}; total wall time "
+        f"**{wall_s / 60:.1f} min** ({wall_s:.0f} s){extra}.",
+        "",
+        "Every number below comes from this command: evaluations always run now; trained models "
+        "come from the checkpoint cache when their config was trained before (listed under "
+        "*Trained and reused models*). Paper numbers are from the paper's text, tables and SPEC.md.",
+        "",
+        "## Scale",
+        "",
+        _scale_table(rep, sections),
+        "",
+        "## Machine",
+        "",
+        "| | |",
+        "|---|---|",
+    ]
+    out += [f"| {k} | {v} |" for k, v in machine.items()]
+    out += ["", "## Wall time per part", "", "| part | s | status |", "|---|---|---|"]
+    for sec in sections:
+        out.append(f"| {sec.name} | {sec.seconds:.0f} | {'FAILED' if sec.error else 'ok'} |")
+    for sec in sections:
+        out += ["", f"## {sec.title}", ""]
+        if sec.error:
+            out += [
+                f"**This part did not run to the end:** `{sec.error}`",
+                "",
+                "<details><summary>traceback</summary>",
+                "",
+                "```",
+                sec.numbers.get("traceback", "").strip(),
+                "```",
+                "",
+                "</details>",
+            ]
+            if sec.body:
+                out += ["", sec.body]
+        else:
+            out.append(sec.body)
+        for f in sec.figures:
+            out += ["", f"![{Path(f).stem}]({f})"]
+        out += ["", f"_Wall time: {sec.seconds:.0f} s._"]
+    out += ["", "## Trained and reused models", ""]
+    seen: dict[str, dict[str, Any]] = {}
+    for r in rep.reuses:
+        d = r if isinstance(r, dict) else r.to_dict()
+        seen.setdefault(d["key"], d)
+        seen[d["key"]]["reused"] = seen[d["key"]]["reused"] and d["reused"]
+    out += ["| what | key | this run | trained in (s) | folder |", "|---|---|---|---|---|"]
+    for d in seen.values():
+        out.append(
+            f"| {d['kind']} {d.get('label', '')} | `{d['key']}` | "
+            f"{'reused' if d['reused'] else 'trained'} | {float(d['trained_s']):.0f} | "
+            f"`{_relative(d['folder'], rep.cache_root)}` |"
+        )
+    n_new = sum(not d["reused"] for d in seen.values())
+    out += ["", f"Trained now: {n_new}; reused: {len(seen) - n_new}.", ""]
+    return "\n".join(out)
+
+
+def _relative(folder: str, root: Path | None) -> str:
+    """``folder`` relative to the cache root (no absolute paths of the machine in the report)."""
+    try:
+        return str(Path(folder).resolve().relative_to(Path(root).resolve())) if root else folder
+    except ValueError:
+        return Path(folder).name
+
+
+def _overrides() -> list[str]:
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        return list(HydraConfig.get().overrides.task)
+    except (ValueError, ImportError):
+        return sys.argv[1:]

@@ -1,0 +1,165 @@
+"""The loader: the one place below the entry points that touches a ``DictConfig``.
+
+The entry points compose a config with Hydra and hand it here; :func:`load` turns it into the
+typed :class:`~d2coplan.configs.Config` (every group's dataclass, validated), which is what the
+library takes. :func:`compose` composes configs from Python (the report's parts, tests, notebooks)
+through Hydra's compose API.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from .configs import Config, config_dir, register_configs
+from .world import WorldConfig
+
+PLUGIN_GROUPS = ("mapper", "regime")
+"""Groups whose options may come from the user's own modules (``examples/custom_*``)."""
+
+
+def import_plugins(cfg: DictConfig) -> None:
+    """Import the user's module named by a ``mapper``/``regime`` option's ``_target_`` so that it can
+    register itself (the config is the user's own; checkpoints never take this path)."""
+    for group in PLUGIN_GROUPS:
+        node = cfg.get(group)
+        target = node.get("_target_") if isinstance(node, DictConfig) else None
+        module = str(target).rpartition(".")[0] if target else ""
+        if module and not module.startswith("d2coplan.") and module not in sys.modules:
+            importlib.import_module(module)
+
+
+def _typed_plugins(obj: Config) -> None:
+    """Type the options of plugin groups that came as plain dicts (a user's schema-less YAML)."""
+    from .mappers import MAPPERS
+    from .regimes import REGIMES
+
+    for group, registry in (("mapper", MAPPERS), ("regime", REGIMES)):
+        node = getattr(obj, group)
+        if isinstance(node, dict):
+            name = node.get("name")
+            if name not in registry:
+                known = sorted(registry)
+                raise ValueError(f"{group}.name={name!r} is not registered; known: {known}")
+            entry = registry[name]
+            setattr(obj, group, typed(node, getattr(entry, "config", entry)))
+
+
+def load(cfg: DictConfig) -> Config:
+    """The typed config of a composed ``cfg`` (raises ``ValueError`` naming a value that cannot work)."""
+    import_plugins(cfg)
+    try:
+        obj = OmegaConf.to_object(cfg)
+    except OmegaConfBaseException as err:
+        raise ValueError(f"invalid config: {err}") from None
+    if not isinstance(obj, Config):
+        raise TypeError(
+            f"expected the d2coplan config (conf/config.yaml), got {type(obj).__name__}"
+        )
+    _typed_plugins(obj)
+    return obj
+
+
+def to_object(node: Any) -> Any:
+    """A typed object of any config node (a DictConfig with a schema, or plain data as is)."""
+    if isinstance(node, DictConfig):
+        return OmegaConf.to_object(node)
+    return node
+
+
+def plain_dict(node: Any) -> dict:
+    """A config node (DictConfig, dataclass, mapping or None) as a plain, resolved ``dict``."""
+    if node is None:
+        return {}
+    if isinstance(node, DictConfig):
+        return OmegaConf.to_container(node, resolve=True)  # type: ignore[return-value]
+    if dataclasses.is_dataclass(node):
+        return dataclasses.asdict(node)
+    return dict(node)
+
+
+def world_config(node: Any) -> WorldConfig:
+    """:class:`WorldConfig` from a ``world`` node or plain dict (unknown keys raise)."""
+    if isinstance(node, WorldConfig):
+        return node
+    return WorldConfig.from_dict(plain_dict(node))
+
+
+def compose(overrides: Sequence[str] = (), config_name: str = "config") -> DictConfig:
+    """Compose ``conf/<config_name>.yaml`` with ``overrides`` through Hydra's compose API.
+
+    Inside a running Hydra app the global Hydra instance is reused; otherwise it is initialised
+    on the config folder for this call.
+    """
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    register_configs()
+    if GlobalHydra.instance().is_initialized():
+        return hydra_compose(config_name, overrides=list(overrides))
+    with initialize_config_dir(str(config_dir()), version_base="1.3"):
+        return hydra_compose(config_name, overrides=list(overrides))
+
+
+def check_planner(cfg: Config, learned: bool) -> None:
+    """Refuse a planner that the command cannot use (``train`` needs the learned one)."""
+    from .planners import canonical_name
+
+    name = canonical_name(str(cfg.planner.name))
+    if learned and name != "d2coplan":
+        raise ValueError(
+            f"planner={cfg.planner.name} is not learned: python -m d2coplan.train needs "
+            "planner=d2coplan (python -m d2coplan.evaluate compares expert, dg and random)"
+        )
+
+
+def check_keys(d: dict, cls: type, where: str) -> None:
+    """Raise ``ValueError`` naming ``where.key`` for every key of ``d`` that dataclass ``cls`` lacks."""
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise ValueError(
+            f"unknown key(s) {[f'{where}.{k}' for k in unknown]}; allowed: {sorted(known)}"
+        )
+
+
+def typed(node: Any, schema: type) -> Any:
+    """``node`` merged onto ``schema`` and built as that dataclass (ill-typed or unknown keys raise)."""
+    base = OmegaConf.structured(schema)
+    if node is not None:
+        base = OmegaConf.merge(base, node if isinstance(node, DictConfig) else plain_dict(node))
+    return OmegaConf.to_object(base)
+
+
+def parts(cfg: Any) -> dict[str, Any]:
+    """Typed ``world``, ``planner``, ``data``, ``train``, ``seed``, ``device`` of any full config node
+    (composed, or a plain copy such as the report's), each checked against its schema."""
+    from .configs import DataSchema
+    from .planners.base import D2CoPlanSchema
+    from .training import TrainConfig
+
+    return {
+        "world": world_config(cfg.world),
+        "planner": typed(cfg.planner, D2CoPlanSchema),
+        "data": typed(cfg.data, DataSchema),
+        "train": typed(cfg.train, TrainConfig),
+        "seed": int(cfg.get("seed", 0)),
+        "device": str(cfg.get("device", "cpu")),
+    }
+
+
+def train_from_cfg(cfg: Any, output_dir: Any) -> dict[str, Any]:
+    """:func:`d2coplan.pipeline.train_planner` on a config node (used by the experiments)."""
+    from .pipeline import train_planner
+
+    p = parts(cfg)
+    return train_planner(
+        p["world"], p["planner"], p["data"], p["train"], output_dir, p["seed"], p["device"]
+    )

@@ -1,0 +1,98 @@
+"""The DMP mapper: the map predictor's next-step occupancy probability inside each robot's window.
+
+DMP + DG gets the believed targets: the union over robots of the cells whose predicted probability
+exceeds ``threshold`` inside the robot's own window. DG then runs on that union; since DG reads the
+neighbourhood's targets from one global map, a robot's greedy may also see a cell predicted only by
+a non-neighbour whose window overlaps a neighbour's footprint (a small leak, kept for DG's speed).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+from torch import nn
+
+from ..world import Scenes, WorldConfig, local_map_masks
+from ..world.motion import Episodes, observation_history
+
+
+@dataclass
+class DMPMapperConfig:
+    """``conf/mapper/dmp.yaml``: the DMP's architecture, its map loss and DMP + DG's threshold."""
+
+    _target_: str = "d2coplan.mappers.DMPMapper"  # built as DMPMapper(dmp, world, threshold)
+    name: str = "dmp"  # mapper name (registry key)
+    channels: list[int] = field(default_factory=lambda: [8, 16, 4, 2])  # conv output channels
+    kernel_size: int = 3  # conv kernel side (same padding)
+    loss_weights: list[float] = field(default_factory=lambda: [1.0, 10.0])  # free : occupied
+    threshold: float = 0.5  # DMP + DG: a cell is a believed target above this probability
+    crop: bool = True  # run the DMP on the window's box only (exact inside the window, faster)
+
+    def __post_init__(self) -> None:
+        if len(self.loss_weights) != 2:
+            raise ValueError(f"mapper.loss_weights={self.loss_weights} must be [free, occupied]")
+        if not 0.0 <= float(self.threshold) < 1.0:
+            raise ValueError(f"mapper.threshold={self.threshold} is out of range; allowed: [0, 1)")
+
+    def build(self, world: WorldConfig, dmp: nn.Module | None = None) -> DMPMapper:
+        """The mapper around a trained ``dmp`` (a fresh, untrained one when ``None``)."""
+        return DMPMapper(self.make_dmp(world) if dmp is None else dmp, world, self.threshold)
+
+    def make_dmp(self, world: WorldConfig) -> nn.Module:
+        """A fresh DMP for ``world`` (history length, window)."""
+        from ..nn.dmp import DMP
+
+        window = world.step + world.sensing_range if self.crop else None
+        return DMP(world.history, self.channels, self.kernel_size, window=window)
+
+
+class DMPMapper:
+    """The DMP's next-step occupancy probability inside each robot's window.
+
+    Args:
+        dmp: a :class:`~d2coplan.nn.dmp.DMP` (run in eval mode without gradients here).
+        config: the world (windows and the history length).
+        threshold: a cell is a believed target for classical planners when its probability exceeds it.
+        chunk: robots run through the DMP at once (memory bound).
+    """
+
+    name = "dmp"
+
+    def __init__(
+        self, dmp: nn.Module, config: WorldConfig, threshold: float = 0.5, chunk: int = 512
+    ) -> None:
+        if not 0.0 <= float(threshold) < 1.0:
+            raise ValueError(f"threshold={threshold} is out of range; allowed: [0, 1)")
+        self.dmp, self.config, self.threshold, self.chunk = dmp, config, float(threshold), chunk
+
+    @torch.no_grad()
+    def maps(self, episodes: Episodes) -> torch.Tensor:
+        """Occupied probability, zero outside each robot's window: float ``[B, N, 1, G, G]``."""
+        b, n, g = episodes.batch_size[0], episodes.n_robots, self.config.grid
+        hist = observation_history(self.config, episodes).reshape(b * n, -1, g, g)
+        window = local_map_masks(self.config, episodes.robots).reshape(b * n, 1, g, g)
+        pos = episodes.robots.reshape(b * n, 2)
+        was_training = self.dmp.training
+        self.dmp.eval()
+        try:
+            dev = next(self.dmp.parameters()).device
+            out = [
+                self.dmp.occupancy(
+                    hist[i : i + self.chunk].to(dev),
+                    window[i : i + self.chunk].to(dev),
+                    pos=pos[i : i + self.chunk].to(dev),
+                ).cpu()
+                for i in range(0, b * n, self.chunk)
+            ]
+        finally:
+            self.dmp.train(was_training)
+        return torch.cat(out).view(b, n, 1, g, g)
+
+    def belief(self, episodes: Episodes) -> Scenes:
+        """Believed targets: union over robots of ``maps > threshold`` (maps are zero outside windows)."""
+        believed = (self.maps(episodes)[:, :, 0] > self.threshold).any(dim=1)
+        return Scenes(targets=believed, robots=episodes.robots, batch_size=episodes.batch_size)
+
+    def __repr__(self) -> str:
+        return f"DMPMapper(threshold={self.threshold})"

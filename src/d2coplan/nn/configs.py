@@ -1,0 +1,94 @@
+"""Config dataclasses of the network's parts, each carrying the ``_target_`` it builds.
+
+Plain dataclasses (no Hydra import): ``d2coplan.configs`` stores them in Hydra's ConfigStore, and
+each YAML under ``conf/planner/encoder`` and ``conf/planner/gnn/layer`` opts into its schema, so a
+misspelt or ill-typed key fails at composition. They are partials (``_partial_: true``): the sizes
+known only at build time (grid, window, channel widths) are given by :class:`~d2coplan.nn.D2CoPlan`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass
+class EncoderConfig:
+    """The crop encoder (``planner/encoder=crop``): CNN over the egocentric window, plus ``pos/G``."""
+
+    _target_: str = "d2coplan.nn.CropMapEncoder"  # class built as encoder(in_channels, grid, step, sensing_range)
+    _partial_: bool = True  # D2CoPlan supplies the world-derived sizes
+    channels: list[int] = field(default_factory=lambda: [4, 8, 16])  # Conv3x3 -> MaxPool2 blocks
+    kernel_size: int = 3  # conv kernel side (no padding)
+    dropout: float = 0.2  # dropout after every conv block
+
+    def __post_init__(self) -> None:
+        if not self.channels or min(self.channels) < 1:
+            raise ValueError(
+                f"planner.encoder.channels={list(self.channels)} is out of range; allowed: a "
+                "non-empty list of channel counts >= 1"
+            )
+        if self.kernel_size < 1:
+            raise ValueError(f"planner.encoder.kernel_size={self.kernel_size}; allowed: >= 1")
+        if not 0.0 <= float(self.dropout) < 1.0:
+            raise ValueError(f"planner.encoder.dropout={self.dropout}; allowed: [0, 1)")
+
+
+@dataclass
+class FullEncoderConfig(EncoderConfig):
+    """The paper's encoder over the whole ``G x G`` local map (``planner/encoder=full``)."""
+
+    _target_: str = "d2coplan.nn.FullMapEncoder"
+    sparse_first_conv: bool = True  # run the first block on the window only (exact, faster)
+
+
+@dataclass
+class LayerConfig:
+    """A graph layer: any ``MessagePassing`` class as ``_target_`` (``planner/gnn/layer=graph_filter``)."""
+
+    _target_: str = "d2coplan.nn.GraphFilter"  # built as layer(in_channels, out_channels[, K])
+    _partial_: bool = True  # D2CoPlan supplies the channel sizes (and K = gnn.k_hops)
+
+
+@dataclass
+class TAGLayerConfig(LayerConfig):
+    _target_: str = "torch_geometric.nn.TAGConv"
+    normalize: bool = False  # use the graph shift operator's edge weights as they are
+
+
+@dataclass
+class GCNLayerConfig(LayerConfig):
+    _target_: str = "torch_geometric.nn.GCNConv"
+
+
+@dataclass
+class GATLayerConfig(LayerConfig):
+    _target_: str = "torch_geometric.nn.GATConv"
+    heads: int = 1  # attention heads (concatenated; 1 keeps out_channels)
+
+
+@dataclass
+class SAGELayerConfig(LayerConfig):
+    _target_: str = "torch_geometric.nn.SAGEConv"
+    aggr: str = "mean"  # neighbourhood aggregation: mean | max | sum
+
+
+@dataclass
+class HeadConfig:
+    """The local action selector: a linear layer (paper) or an MLP."""
+
+    _target_: str = "d2coplan.nn.ActionHead"  # built as head(in_features, n_actions)
+    _partial_: bool = True
+    hidden: list[int] = field(default_factory=list)  # hidden widths ([] = one linear layer)
+
+
+ENCODER_CONFIGS: dict[str, type] = {"crop": EncoderConfig, "full": FullEncoderConfig}
+"""``planner/encoder/<name>.yaml`` -> its schema."""
+
+LAYER_CONFIGS: dict[str, type] = {
+    "graph_filter": LayerConfig,
+    "tag": TAGLayerConfig,
+    "gcn": GCNLayerConfig,
+    "gat": GATLayerConfig,
+    "sage": SAGELayerConfig,
+}
+"""``planner/gnn/layer/<name>.yaml`` -> its schema (the group stays open to any MessagePassing)."""

@@ -1,0 +1,329 @@
+"""The library behind ``python -m d2coplan.train``: typed configs in, a trained and scored planner out.
+
+Nothing here reads a ``DictConfig``: the loader (:mod:`d2coplan.hydra_config`) turns the composed
+config into the typed :class:`~d2coplan.configs.Config`, and these functions take its parts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from .data import load_or_generate, scenes_to_batch
+from .evaluation import format_interval, paired_bootstrap
+from .io import atomic_write_json
+from .nn import D2CoPlan, save_checkpoint
+from .paths import resolve_path
+from .training import TrainConfig, cross_entropy_loss, fit
+from .world import WorldConfig, coverage
+
+PLANNER_FILE = "planner.pt"
+METRICS_FILE = "metrics.json"
+
+
+def resolve_device(name: str) -> torch.device:
+    """``auto`` -> cuda when available, else cpu; anything else as ``torch.device``."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    dev = torch.device(name)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise RuntimeError(f"device={name!r} but CUDA is not available; use device=cpu")
+    return dev
+
+
+def world_of(node: Any) -> WorldConfig:
+    """:class:`WorldConfig` from a world schema object or a plain mapping."""
+    if isinstance(node, WorldConfig):
+        return node
+    d = dataclasses.asdict(node) if dataclasses.is_dataclass(node) else dict(node)
+    return WorldConfig.from_dict(d)
+
+
+def _spec(node: Any) -> dict[str, Any]:
+    """A component node (schema object, mapping or DictConfig) as a plain ``_target_`` spec."""
+    if dataclasses.is_dataclass(node):
+        return dataclasses.asdict(node)
+    if type(node).__module__.startswith("omegaconf"):
+        from omegaconf import OmegaConf
+
+        return OmegaConf.to_container(node, resolve=True)  # type: ignore[return-value]
+    return dict(node)
+
+
+def build_model(planner: Any, world: WorldConfig) -> D2CoPlan:
+    """The D2CoPlan of a ``planner`` config (its encoder, graph layer and head nodes) for ``world``.
+
+    The config is the user's own, so the modules its targets name are trusted for this build
+    (each target is still checked against its kind's base class before it is called).
+    """
+    parts = {
+        k: _spec(getattr(planner, k) if hasattr(planner, k) else planner[k])
+        for k in ("encoder", "head")
+    }
+    gnn = planner.gnn
+    parts["layer"] = _spec(gnn.layer)
+    trusted = sorted({str(p["_target_"]).rpartition(".")[0] for p in parts.values()})
+    return D2CoPlan(
+        grid=int(world.grid),
+        step=int(world.step),
+        sensing_range=int(world.sensing_range),
+        gnn_features=[int(f) for f in gnn.features],
+        k_hops=int(gnn.k_hops),
+        dropout=float(planner.dropout),
+        trusted_modules=trusted,
+        **parts,
+    )
+
+
+def load_dataset(data: Any, world: WorldConfig, progress: bool = True):
+    """``(dataset, path, cache_hit)`` of a ``data`` config (cached under ``data.cache_dir``)."""
+    return load_or_generate(
+        world,
+        n_scenes=int(data.n_scenes),
+        n_robots=int(data.n_robots),
+        seed=int(data.seed),
+        cache_dir=resolve_path(data.cache_dir),
+        chunk=int(data.chunk),
+        progress=progress,
+    )
+
+
+@torch.no_grad()
+def score_test(
+    model, world, dataset, index: torch.Tensor, batch_size: int, device, seed: int = 0
+) -> dict[str, Any]:
+    """Accuracy vs Expert labels and coverage ratios vs Expert on scenes ``index`` of ``dataset``.
+
+    A ratio is the mean over scenes of (planner coverage / Expert coverage); D2CoPlan acts by the
+    argmax of its logits, exactly as :class:`~d2coplan.planners.LearnedPlanner` does. The
+    D2CoPlan - DG difference of the per-scene ratios carries a paired bootstrap 95 % interval.
+    """
+    from .planners import DecentralizedGreedy, RandomPlanner
+
+    model.eval()
+    dg, rnd = DecentralizedGreedy(world), RandomPlanner(world, seed=seed)
+    sums = {"d2coplan": 0.0, "dg": 0.0, "random": 0.0}
+    cov_sum = {"expert": 0.0, "d2coplan": 0.0, "dg": 0.0, "random": 0.0}
+    per: dict[str, list[float]] = {"d2coplan": [], "dg": [], "random": []}
+    correct = total = 0
+    loss_sum = 0.0
+    for i in range(0, len(index), batch_size):
+        idx = index[i : i + batch_size]
+        scenes, labels = dataset.scenes(idx), dataset.actions(idx)
+        batch = scenes_to_batch(world, scenes, labels).to(device)
+        logits = model(batch)
+        loss_sum += float(torch.nn.functional.cross_entropy(logits, batch.y, reduction="sum"))
+        pred = logits.argmax(-1).cpu().view_as(labels)
+        correct += int((pred == labels).sum())
+        total += labels.numel()
+        expert = coverage(world, scenes, labels).double().clamp_min(1)
+        cov_sum["expert"] += float(expert.sum())
+        for name, acts in (("d2coplan", pred), ("dg", dg(scenes)), ("random", rnd(scenes))):
+            c = coverage(world, scenes, acts).double()
+            sums[name] += float((c / expert).sum())
+            cov_sum[name] += float(c.sum())
+            per[name] += (c / expert).tolist()
+    n = max(1, len(index))
+    ci = paired_bootstrap(per["d2coplan"], per["dg"], seed=seed)
+    return {
+        "test_loss": loss_sum / max(1, total),
+        "test_accuracy": correct / max(1, total),
+        "coverage_ratio_vs_expert": sums["d2coplan"] / n,
+        "dg_coverage_ratio_vs_expert": sums["dg"] / n,
+        "random_coverage_ratio_vs_expert": sums["random"] / n,
+        "expert_coverage_mean": cov_sum["expert"] / n,
+        "coverage_mean": cov_sum["d2coplan"] / n,
+        "dg_coverage_mean": cov_sum["dg"] / n,
+        "random_coverage_mean": cov_sum["random"] / n,
+        "d2coplan_minus_dg_ratio": ci,
+    }
+
+
+def train_planner(
+    world: WorldConfig,
+    planner: Any,
+    data: Any,
+    train: TrainConfig,
+    output_dir: str | Path,
+    seed: int = 0,
+    device: str = "cpu",
+) -> dict[str, Any]:
+    """Train and score D2CoPlan on ground-truth maps; writes into ``output_dir``, returns metrics."""
+    t0 = time.perf_counter()
+    output_dir = Path(output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    if train.threads:
+        torch.set_num_threads(int(train.threads))
+    dev = resolve_device(device)
+    dataset, data_path, cache_hit = load_dataset(data, world, progress=bool(train.progress))
+    t_data = time.perf_counter() - t0
+    train_idx, val_idx, test_idx = (dataset.split(s) for s in ("train", "val", "test"))
+    if len(train_idx) == 0 or len(val_idx) == 0 or len(test_idx) == 0:
+        raise ValueError(
+            f"data.n_scenes={data.n_scenes} leaves an empty train/val/test split (60/20/20); "
+            "allowed: n_scenes >= 5"
+        )
+    if train.train_scenes is not None:
+        train_idx = train_idx[: train.train_scenes]
+    if train.val_scenes is not None:
+        val_idx = val_idx[: train.val_scenes]
+    torch.manual_seed(int(seed))
+    model = build_model(planner, world).to(dev)
+    bs = int(train.batch_size)
+    data_key = {k: v for k, v in _spec(data).items() if k != "cache_dir"}
+    result = fit(
+        model,
+        cross_entropy_loss(model),
+        lambda g: dataset.batches(train_idx, bs, shuffle=True, generator=g),
+        lambda: dataset.batches(val_idx, bs),
+        train,
+        output_dir,
+        device=dev,
+        seed=int(seed),
+        context={"world": world.to_dict(), "data": data_key, "planner": model.spec},
+    )
+    t_train = time.perf_counter() - t0 - t_data
+
+    ckpt = output_dir / PLANNER_FILE
+    extra = {"world": world.to_dict(), "val_loss": result.best_val_loss, "epoch": result.best_epoch}
+    save_checkpoint(ckpt, model, extra)
+
+    n_eval = len(test_idx) if train.eval_trials is None else int(train.eval_trials)
+    scored = test_idx[: max(1, min(n_eval, len(test_idx)))]
+    metrics: dict[str, Any] = {"val_loss": result.best_val_loss, "best_epoch": result.best_epoch}
+    metrics.update(score_test(model, world, dataset, scored, int(train.eval_batch_size), dev, seed))
+    last = result.history[-1] if result.history else {}
+    metrics.update(
+        {
+            "final_train_loss": last.get("train_loss", math.nan),
+            "final_train_accuracy": last.get("train_accuracy", math.nan),
+            "final_val_accuracy": last.get("val_accuracy", math.nan),
+            "wall_time_s": time.perf_counter() - t0,
+            "data_time_s": t_data,
+            "train_time_s": t_train,
+            "scale": {
+                "n_scenes": len(dataset),
+                "n_train": len(train_idx),
+                "n_val": len(val_idx),
+                "n_test": len(test_idx),
+                "n_test_scored": len(scored),
+                "n_robots": dataset.n_robots,
+                "epochs": train.epochs,
+                "epochs_this_run": len(result.history) - result.resumed_from,
+                "batch_size": bs,
+                "effective_batch_size": bs,
+                "encoder": _encoder_name(model),
+                "n_parameters": sum(p.numel() for p in model.parameters()),
+                "device": str(dev),
+                "threads": torch.get_num_threads(),
+            },
+            "checkpoint": str(ckpt),
+            "dataset": None if data_path is None else str(data_path),
+            "dataset_cache_hit": bool(cache_hit),
+        }
+    )
+    write_metrics(metrics, output_dir)
+    return metrics
+
+
+def _encoder_name(model: D2CoPlan) -> str:
+    """``crop`` / ``full`` for the shipped encoders, else the class name."""
+    name = type(model.encoder).__name__
+    return {"CropMapEncoder": "crop", "FullMapEncoder": "full"}.get(name, name)
+
+
+def load_planner(path: str | Path, world: WorldConfig, trusted_modules=()) -> D2CoPlan:
+    """A trained D2CoPlan from ``planner.pt``, refused unless trained for ``world``'s inputs."""
+    from .nn import load_model
+    from .planners import check_world
+
+    model, extra = load_model(path, trusted_modules=trusted_modules)
+    saved = extra.get("world", extra.get("world_config", {}))
+    check_world(saved, world, f"planner.checkpoint {path}", model.grid_free)
+    return model
+
+
+def run_regime(cfg: Any, output_dir: str | Path, data: Any = None) -> dict[str, Any]:
+    """``python -m d2coplan.train mapper=dmp regime=<name>``: train, score, write ``metrics.json``."""
+    import logging
+
+    from .regimes import format_metrics, make_context, run_context
+
+    world = world_of(cfg.world)
+    planner = cfg.planner
+    pretrained = None
+    if planner.checkpoint:
+        ckpt = resolve_path(planner.checkpoint)
+        pretrained = load_planner(ckpt, world, getattr(planner, "trusted_modules", ()))
+    if cfg.train.threads:
+        torch.set_num_threads(int(cfg.train.threads))
+    ctx = make_context(
+        world,
+        cfg.regime,
+        cfg.mapper,
+        lambda: build_model(planner, world),
+        output_dir,
+        train=cfg.train,
+        seed=int(cfg.seed),
+        device=resolve_device(str(cfg.device)),
+        data=data,
+        pretrained_planner=pretrained,
+    )
+    metrics, _, per = run_context(ctx)
+    ci = paired_bootstrap(per["dmp_d2coplan"], per["dmp_dg"], seed=int(cfg.seed))
+    metrics["dmp_d2coplan_minus_dmp_dg"] = ci
+    write_metrics(metrics, output_dir)
+    logging.getLogger(__name__).info("regime %s: %s", cfg.regime.name, format_metrics(metrics))
+    return metrics
+
+
+def write_metrics(metrics: dict[str, Any], output_dir: str | Path) -> Path:
+    """``metrics.json`` in ``output_dir`` (atomic)."""
+    path = Path(output_dir) / METRICS_FILE
+    atomic_write_json(metrics, path)
+    return path
+
+
+ROWS = (
+    ("val_loss", "best validation loss"),
+    ("test_accuracy", "test accuracy vs Expert actions"),
+    ("coverage_ratio_vs_expert", "D2CoPlan coverage / Expert"),
+    ("dg_coverage_ratio_vs_expert", "DG coverage / Expert"),
+    ("random_coverage_ratio_vs_expert", "Random coverage / Expert"),
+    ("expert_coverage_mean", "Expert targets covered (mean)"),
+    ("coverage_oracle_expert", "Oracle + Expert targets covered (mean)"),
+    ("coverage_dmp_d2coplan", "DMP + D2CoPlan targets covered (mean)"),
+    ("coverage_dmp_dg", "DMP + DG targets covered (mean)"),
+    ("ratio_dmp_d2coplan", "DMP + D2CoPlan / Oracle + Expert"),
+    ("ratio_dmp_dg", "DMP + DG / Oracle + Expert"),
+    ("map_weighted_ce", "map weighted cross-entropy (test)"),
+    ("map_iou", "map IoU (test)"),
+    ("wall_time_s", "wall time (s)"),
+)
+"""Headline metrics of a run and their labels."""
+
+INTERVALS = (
+    ("d2coplan_minus_dg_ratio", "D2CoPlan - DG (coverage / Expert), 95 % CI"),
+    ("dmp_d2coplan_minus_dmp_dg", "DMP + D2CoPlan - DMP + DG (targets), 95 % CI"),
+)
+
+
+def format_table(metrics: dict[str, Any]) -> str:
+    """Markdown table of the headline numbers of a run (with paired intervals where present)."""
+    lines = ["| metric | value |", "|---|---|"]
+    for key, label in ROWS:
+        if key in metrics and isinstance(metrics[key], int | float):
+            lines.append(f"| {label} | {metrics[key]:.4f} |")
+    for key, label in INTERVALS:
+        if isinstance(metrics.get(key), dict):
+            lines.append(f"| {label} | {format_interval(metrics[key])} |")
+    scale = metrics.get("scale")
+    if isinstance(scale, dict):
+        desc = ", ".join(f"{k}={v}" for k, v in scale.items())
+        lines.append(f"| scale | {desc} |")
+    return "\n".join(lines)

@@ -1,0 +1,135 @@
+"""What every regime shares: its config, the context it runs in, freezing, and one training stage.
+
+A regime says which parameters learn from which loss. Its config is a :class:`RegimeConfig`
+subclass whose :class:`~d2coplan.training.TrainConfig` fields are its stages (``pretrain``,
+``map_train``, ``action_train``...); the run-level settings (seed, resume, logger, progress,
+device) come from the run, not from the stages.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from ..data.moving import MovingDataset
+from ..mappers.dmp import DMPMapperConfig
+from ..nn.dmp import DMP
+from ..training import TrainConfig, fit
+from ..world import WorldConfig
+
+
+@dataclass
+class MovingDataConfig:
+    """The moving-target dataset of a regime (Expert-labelled on the next step, cached)."""
+
+    n_scenes: int = 1000  # episodes generated (60/20/20 train/val/test)
+    n_robots: int = 20  # robots per episode
+    seed: int = 0  # dataset seed
+    chunk: int = 500  # episodes labelled at a time (part of the cache key)
+    cache_dir: str | None = None  # cache folder (None: in memory only)
+
+
+@dataclass
+class RegimeConfig:
+    """``conf/regime/<name>.yaml``: the dataset, the stages (subclass fields) and scoring."""
+
+    _target_: str = "???"  # the regime's train(ctx) function
+    name: str = "???"  # registry key (d2coplan.regimes.REGIMES)
+    data: MovingDataConfig = field(default_factory=MovingDataConfig)
+    eval_scenes: int | None = None  # test episodes scored (None: the whole test split)
+    eval_batch_size: int = 16  # episodes per planner call while scoring
+
+    def stages(self) -> dict[str, TrainConfig]:
+        """The regime's training stages by name (the fields holding a TrainConfig)."""
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, TrainConfig):
+                out[f.name] = v
+        return out
+
+
+@dataclass
+class RegimeContext:
+    """What a regime runs with; built by the loader from a config, or by hand (tests, notebooks)."""
+
+    world: WorldConfig
+    data: MovingDataset
+    options: RegimeConfig
+    dmp_options: DMPMapperConfig
+    make_planner: Callable[[], nn.Module]  # a fresh, untrained D2CoPlan
+    output_dir: Path
+    seed: int = 0
+    logger: str = "csv"
+    progress: bool = False
+    resume: bool = False
+    device: torch.device = field(default_factory=lambda: torch.device("cpu"))
+    pretrained_planner: nn.Module | None = None  # reused instead of pre-training
+    timings: dict[str, float] = field(default_factory=dict)
+    stages: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def make_dmp(self) -> DMP:
+        """A fresh DMP for the world's history length."""
+        return self.dmp_options.make_dmp(self.world).to(self.device)
+
+    def split(self, name: str, limit: int | None) -> torch.Tensor:
+        """Episode indices of split ``name``, the first ``limit`` only when set."""
+        idx = self.data.split(name)
+        return idx if limit is None else idx[: max(1, int(limit))]
+
+
+@dataclass
+class Trained:
+    """A regime's result: the DMP and the planner to compose."""
+
+    dmp: DMP
+    planner: nn.Module
+
+
+def freeze(module: nn.Module) -> nn.Module:
+    """No gradient, eval mode (no dropout): the module is a fixed function from here on. Left-over
+    gradients of its own training are dropped, so any gradient seen later is a leak."""
+    module.requires_grad_(False)
+    for p in module.parameters():
+        p.grad = None
+    return module.eval()
+
+
+def fit_stage(
+    ctx: RegimeContext, stage: str, model: nn.Module, loss_fn, opts: TrainConfig, **kw: Any
+):
+    """Train ``model`` on stage ``stage`` of the regime (into ``output_dir/stage``); records timings."""
+    train_idx = ctx.split("train", opts.train_scenes)
+    val_idx = ctx.split("val", opts.val_scenes)
+    bs = int(opts.batch_size)
+    run = dataclasses.replace(opts, resume=ctx.resume, logger=ctx.logger, progress=ctx.progress)
+    t0 = time.perf_counter()
+    result = fit(
+        model,
+        loss_fn,
+        lambda g: ctx.data.batches(train_idx, bs, shuffle=True, generator=g),
+        lambda: ctx.data.batches(val_idx, bs),
+        run,
+        ctx.output_dir / stage,
+        device=ctx.device,
+        seed=ctx.seed,
+        **kw,
+    )
+    ctx.timings[f"{stage}_s"] = time.perf_counter() - t0
+    ctx.stages[stage] = {
+        "best_val_loss": result.best_val_loss,
+        "best_epoch": result.best_epoch,
+        "epochs": opts.epochs,
+        "n_train": len(train_idx),
+        "n_val": len(val_idx),
+        "final_val_accuracy": result.history[-1]["val_accuracy"] if result.history else math.nan,
+    }
+    return result

@@ -1,0 +1,76 @@
+"""Scoring a regime: Oracle + Expert, DMP + DG and DMP + D2CoPlan on the same test episodes."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from ..mappers import DMPMapper, MappedPlanner, OracleMapper
+from ..nn.dmp import DMPPlanner, map_iou, weighted_map_loss
+from ..planners import DecentralizedGreedy, Expert
+from ..world import coverage
+from .base import RegimeContext, Trained
+
+
+@torch.no_grad()
+def score(
+    ctx: RegimeContext, trained: Trained, index: torch.Tensor | None = None
+) -> tuple[dict[str, float], dict[str, list[float]]]:
+    """Coverage of Oracle + Expert, DMP + DG, DMP + D2CoPlan (and Oracle + D2CoPlan) on test
+    episodes, their ratios to Oracle + Expert (mean over episodes of the per-episode ratio), the
+    map's weighted cross-entropy and IoU inside the windows, and DMP + D2CoPlan's accuracy vs
+    Expert. Returns ``(metrics, per-episode coverage lists)``."""
+
+    world, o = ctx.world, ctx.dmp_options
+    if index is None:
+        index = ctx.split("test", ctx.options.eval_scenes)
+    dmp, planner = trained.dmp.eval(), trained.planner.eval()
+    chain = DMPPlanner(dmp, planner)
+    oracle, dmp_mapper = OracleMapper(world), DMPMapper(dmp, world, o.threshold)
+    bs = int(ctx.options.eval_batch_size)
+    methods = {
+        "oracle_expert": MappedPlanner(oracle, Expert(world), world, bs),
+        "dmp_dg": MappedPlanner(dmp_mapper, DecentralizedGreedy(world), world, bs),
+        "dmp_d2coplan": MappedPlanner(dmp_mapper, planner, world, bs),
+        "oracle_d2coplan": MappedPlanner(oracle, planner, world, bs),
+    }
+    per: dict[str, list[float]] = {k: [] for k in methods}
+    weights = tuple(float(w) for w in o.loss_weights)
+    ce_num = ce_den = 0.0
+    inter = union = correct = total = 0
+    for i in range(0, len(index), bs):
+        idx = index[i : i + bs]
+        ep = ctx.data.episodes(idx)
+        truth = ep.next_scenes
+        for name, planner_fn in methods.items():
+            per[name] += coverage(world, truth, planner_fn(ep)).tolist()
+        batch = _to_device(next(ctx.data.batches(idx, len(idx))), ctx.device)
+        logits = dmp(batch.x, batch.pos.long())
+        w = torch.tensor(weights, device=logits.device)[(batch.target_map > 0).long()]
+        den = float((w * batch.window).sum())
+        if den > 0:
+            ce_num += (
+                float(weighted_map_loss(logits, batch.target_map, weights, batch.window)) * den
+            )
+            ce_den += den
+        prob = torch.softmax(logits, 1)[:, 1:2]
+        a, b = map_iou(prob, batch.target_map, o.threshold, batch.window)
+        inter, union = inter + a, union + b
+        pred = chain(batch).argmax(-1)
+        correct += int((pred == batch.y).sum())
+        total += int(batch.y.numel())
+    oracle_cov = torch.tensor(per["oracle_expert"], dtype=torch.float64).clamp_min(1)
+    m: dict[str, float] = {"n_test_scored": len(index)}
+    for name, vals in per.items():
+        c = torch.tensor(vals, dtype=torch.float64)
+        m[f"coverage_{name}"] = float(c.mean())
+        m[f"ratio_{name}"] = float((c / oracle_cov).mean())
+    m["map_weighted_ce"] = ce_num / ce_den if ce_den else math.nan
+    m["map_iou"] = inter / union if union else 1.0
+    m["accuracy_dmp_d2coplan"] = correct / max(1, total)
+    return m, per
+
+
+def _to_device(batch, device: torch.device):
+    return batch.to(device) if device.type != "cpu" else batch
