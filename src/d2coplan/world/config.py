@@ -2,19 +2,66 @@
 
 from __future__ import annotations
 
+import math
+import numbers
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
+
+import numpy as np
 
 GRAPH_SHIFTS = ("spectral", "symmetric")
 
 
 def _check_int(name: str, value: Any, low: int, high: int | None = None) -> None:
-    """Raise ``ValueError`` naming ``name`` unless ``low <= value (<= high)`` and integral."""
+    """Raise naming ``name``, ``value`` and the range unless ``value`` is an int in ``[low, high]``."""
+    allowed = f"[{low}, {high}]" if high is not None else f">= {low}"
     if isinstance(value, bool) or not isinstance(value, int):
-        raise TypeError(f"{name} must be an int, got {value!r} ({type(value).__name__})")
+        raise TypeError(f"{name}={value!r} must be an int ({allowed}), got {type(value).__name__}")
     if value < low or (high is not None and value > high):
-        allowed = f"[{low}, {high}]" if high is not None else f">= {low}"
         raise ValueError(f"{name}={value} is out of range; allowed: {allowed}")
+
+
+def _is_real(value: Any) -> bool:
+    """True for ints and floats (numpy scalars included), False for bools, strings and the rest."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
+
+
+def _as_builtin(value: Any) -> Any:
+    """A real that is neither int nor float (e.g. ``np.float32``) as a float, so it is JSON-able."""
+    return value if isinstance(value, int | float) else float(value)
+
+
+def _check_real(name: str, value: Any, ok: Callable[[float], bool], allowed: str) -> None:
+    """Raise naming ``name``, ``value`` and ``allowed`` unless ``value`` is a finite real with ``ok``."""
+    if not _is_real(value):
+        raise TypeError(
+            f"{name}={value!r} must be a real number in {allowed}, got {type(value).__name__}"
+        )
+    if not (math.isfinite(value) and ok(float(value))):
+        raise ValueError(f"{name}={value} is out of range; allowed: finite, {allowed}")
+
+
+def _check_bool(name: str, value: Any) -> None:
+    """Raise ``TypeError`` naming ``name`` and ``value`` unless it is a bool."""
+    if not isinstance(value, bool):
+        raise TypeError(f"{name}={value!r} must be a bool (true/false), got {type(value).__name__}")
+
+
+def _check_sigmas(value: Any) -> tuple[float, ...]:
+    """``value`` as a tuple of floats, or an error unless it is a non-empty list of finite numbers > 0."""
+    allowed = "a non-empty list of finite numbers > 0"
+    if isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray):
+        raise TypeError(f"sigmas={value!r} must be {allowed}, got {type(value).__name__}")
+    for s in value:
+        if not _is_real(s):
+            raise TypeError(
+                f"sigmas={list(value)!r} holds {s!r} ({type(s).__name__}); each must be a number"
+            )
+    sig = tuple(float(s) for s in value)
+    if len(sig) == 0 or not all(math.isfinite(s) and s > 0 for s in sig):
+        raise ValueError(f"sigmas={list(value)!r} is out of range; allowed: {allowed}")
+    return sig
 
 
 @dataclass(frozen=True)
@@ -53,23 +100,21 @@ class WorldConfig:
                 f"grid={self.grid} is smaller than the largest action footprint "
                 f"({fp} = step + 2*sensing_range + 1); allowed: grid >= {fp}"
             )
-        if not float(self.comm_range) >= 0:
-            raise ValueError(f"comm_range={self.comm_range} is out of range; allowed: >= 0")
-        if not 0.0 < float(self.density) <= 1.0:
-            raise ValueError(f"density={self.density} is out of range; allowed: (0, 1]")
+        _check_real("comm_range", self.comm_range, lambda v: v >= 0, ">= 0")
+        _check_real("density", self.density, lambda v: 0.0 < v <= 1.0, "(0, 1]")
+        _check_real("flip_prob", self.flip_prob, lambda v: 0.0 <= v <= 1.0, "[0, 1]")
+        for name in ("comm_range", "density", "flip_prob"):
+            object.__setattr__(self, name, _as_builtin(getattr(self, name)))
         _check_int("min_components", self.min_components, 1)
         _check_int("max_components", self.max_components, self.min_components)
-        sig = tuple(float(s) for s in self.sigmas)
-        if len(sig) == 0 or min(sig) <= 0:
-            raise ValueError(f"sigmas={self.sigmas} must be a non-empty list of values > 0")
-        object.__setattr__(self, "sigmas", sig)
-        if not 0.0 <= float(self.flip_prob) <= 1.0:
-            raise ValueError(f"flip_prob={self.flip_prob} is out of range; allowed: [0, 1]")
-        if self.graph_shift not in GRAPH_SHIFTS:
-            raise ValueError(
+        object.__setattr__(self, "sigmas", _check_sigmas(self.sigmas))
+        if not isinstance(self.graph_shift, str) or self.graph_shift not in GRAPH_SHIFTS:
+            raise (ValueError if isinstance(self.graph_shift, str) else TypeError)(
                 f"graph_shift={self.graph_shift!r} is unknown; allowed: {GRAPH_SHIFTS}"
             )
+        _check_bool("moving", self.moving)
         _check_int("max_speed", self.max_speed, 0)
+        _check_bool("shared_velocity", self.shared_velocity)
         _check_int("history", self.history, 1)
 
     @property
@@ -96,6 +141,6 @@ class WorldConfig:
         d.pop("_target_", None)
         known = {f for f in cls.__dataclass_fields__ if f != "extra"}
         unknown = {k: d.pop(k) for k in list(d) if k not in known}
-        if "sigmas" in d:
+        if isinstance(d.get("sigmas"), list):
             d["sigmas"] = tuple(d["sigmas"])
         return cls(**d, extra=unknown)
