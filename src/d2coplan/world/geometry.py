@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 
 from .config import WorldConfig
-from .scenes import Scenes, check_scenes
+from .scenes import Scenes, check_robots, check_scenes
 
 #: Number of motion primitives: 0 stay, 1 up, 2 down, 3 left, 4 right.
 N_ACTIONS = 5
@@ -31,7 +31,9 @@ def footprints(config: WorldConfig, scenes: Scenes | torch.Tensor) -> torch.Tens
     The box spans the current and the new cell, padded by ``sensing_range`` and clipped to the grid.
     """
     if isinstance(scenes, Scenes):
-        check_scenes(config, scenes)
+        check_scenes(config, scenes)  # a Scenes may have been changed since it was built
+    else:
+        check_robots(config.grid, scenes, dtype=None)
     r = _robots_of(scenes)
     nxt = next_cells(config, r)
     cur = r[..., None, :].expand_as(nxt)

@@ -46,12 +46,40 @@ class Scenes:
         return self.robots.shape[-2]
 
 
+def check_robots(grid: int, robots: torch.Tensor, dtype: torch.dtype | None = torch.long) -> None:
+    """Raise unless ``robots`` is ``[..., N, 2]`` of ``dtype`` (any integer dtype for ``None``) with
+    every cell on the ``grid``; costs one min/max."""
+    if not isinstance(robots, torch.Tensor):
+        raise TypeError(f"robots must be a torch.Tensor, got {type(robots).__name__}")
+    if dtype is not None and robots.dtype != dtype:
+        want = "torch.long" if dtype == torch.long else str(dtype)
+        raise TypeError(f"robots must be {want}, got {robots.dtype}")
+    if robots.dtype.is_floating_point or robots.dtype.is_complex or robots.dtype == torch.bool:
+        raise TypeError(f"robots must hold integer cells, got {robots.dtype}")
+    if robots.dim() < 2 or robots.shape[-1] != 2:
+        raise ValueError(f"robots must be [B, N, 2] (row, col), got shape {tuple(robots.shape)}")
+    if robots.numel() and (int(robots.min()) < 0 or int(robots.max()) >= grid):
+        bad = robots[(robots < 0) | (robots >= grid)][0].item()
+        raise ValueError(f"robot coordinate {bad} is off the grid; allowed: [0, {grid - 1}]")
+
+
 def check_scenes(config: WorldConfig, scenes: Scenes) -> None:
-    """Raise ``ValueError`` when ``scenes`` were drawn on another grid than ``config.grid``."""
+    """Raise ``ValueError``/``TypeError`` unless ``scenes`` fit ``config``: same grid, bool targets
+    ``[B, G, G]``, long robots ``[B, N, 2]`` on the grid.
+
+    Run where scenes are used, since a ``Scenes`` can be changed after construction (a field
+    replaced, robots moved in place); it costs one min/max over the robots.
+    """
+    t = scenes.targets
+    if t.dtype != torch.bool:
+        raise TypeError(f"targets must be torch.bool, got {t.dtype}")
+    if t.dim() < 2 or t.shape[-1] != t.shape[-2]:
+        raise ValueError(f"targets must be [B, G, G], got shape {tuple(t.shape)}")
     if scenes.grid != config.grid:
         raise ValueError(
             f"scenes have grid {scenes.grid} but the WorldConfig has grid={config.grid}"
         )
+    check_robots(config.grid, scenes.robots)
 
 
 def mixture_weights(
