@@ -20,6 +20,8 @@ class Expert:
     def __call__(self, scenes: Scenes) -> torch.Tensor:
         """One action per robot, long ``[B, N]``; ties to the lowest robot, then lowest action."""
         check_scenes(self.config, scenes)
+        if scenes.batch_size[0] == 0:
+            return torch.zeros(0, scenes.n_robots, dtype=torch.long)
         fp = footprints(self.config, scenes)
         out = [
             greedy_assign(scenes.targets[i : i + self.chunk], fp[i : i + self.chunk])
@@ -48,6 +50,8 @@ class DecentralizedGreedy:
         """One action per robot, long ``[B, N]`` (each robot's own pick in its neighbourhood greedy)."""
         check_scenes(self.config, scenes)
         b, n = scenes.batch_size[0], scenes.n_robots
+        if b == 0:
+            return torch.zeros(0, n, dtype=torch.long)
         fp = footprints(self.config, scenes)  # [B, N, A, 4]
         adj = adjacency(self.config, scenes.robots)
         hood = adj | torch.eye(n, dtype=torch.bool)  # [B, N(ego), N]

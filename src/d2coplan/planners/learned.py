@@ -8,7 +8,7 @@ import torch
 
 from ..nn.checkpoint import load_model
 from ..nn.model import D2CoPlan
-from ..world import Scenes, WorldConfig
+from ..world import N_ACTIONS, Scenes, WorldConfig, check_scenes
 
 
 class LearnedPlanner:
@@ -32,6 +32,9 @@ class LearnedPlanner:
         from ..data.batch import scenes_to_batch  # lazy: data imports the world only
 
         b, n = scenes.robots.shape[:2]
+        if b == 0:  # nothing to plan; the encoder cannot reshape an empty batch
+            check_scenes(self.world_config, scenes)
+            return torch.zeros(0, n, N_ACTIONS)
         self.model.eval()
         batch = scenes_to_batch(self.world_config, scenes.to("cpu")).to(self.device)
         return self.model(batch).view(b, n, -1).cpu()
