@@ -1,49 +1,105 @@
-"""Atomic file writes: nothing half-written is ever left under the final name."""
+"""Atomic file writes: nothing half-written is ever left under the final name.
+
+A write goes to a hidden temp file ``.<name>.<random>.tmp`` beside the target, then is renamed over
+it. The temp file is created with mode ``0o666`` less the user's umask, so outputs get the same
+permissions as any file the user creates (``tempfile.mkstemp`` would make them 0600). Temp files
+that an interrupted write left behind (a killed process cannot remove them) are removed by the next
+write into the same folder once they are older than :data:`ORPHAN_AGE_S`.
+"""
 
 from __future__ import annotations
 
 import io
 import json
+import logging
 import math
 import os
-import tempfile
+import re
+import time
 from pathlib import Path
 from typing import Any
 
 import torch
 
+log = logging.getLogger(__name__)
 
-def atomic_save(obj: object, path: str | os.PathLike) -> None:
-    """``torch.save`` to a temp file in the same folder, fsync, then rename over ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+#: a temp file this old is an orphan of an interrupted write (a live write lasts well under a second)
+ORPHAN_AGE_S = 300.0
+#: names of the temp files written here (12 hex) and by ``tempfile.mkstemp`` (8 characters)
+_TMP_NAME = re.compile(r"^\..+\.[a-z0-9_]{8,12}\.tmp$")
+
+
+def clean_orphans(folder: str | os.PathLike, max_age_s: float = ORPHAN_AGE_S) -> list[Path]:
+    """Remove temp files ``.<name>.<random>.tmp`` older than ``max_age_s`` from ``folder``; returns them."""
+    removed: list[Path] = []
+    now = time.time()
     try:
-        with os.fdopen(fd, "wb") as f:
-            buf = io.BytesIO()
-            torch.save(obj, buf)
-            f.write(buf.getvalue())
+        entries = list(os.scandir(folder))
+    except OSError:  # not there (yet) or unreadable: nothing to clean
+        return removed
+    for entry in entries:
+        if not _TMP_NAME.match(entry.name):
+            continue
+        try:
+            if entry.is_file(follow_symlinks=False) and now - entry.stat().st_mtime > max_age_s:
+                os.unlink(entry.path)
+                removed.append(Path(entry.path))
+        except OSError:  # another process removed or renamed it meanwhile
+            continue
+    if removed:
+        log.info("removed %d orphan temp file(s) of interrupted writes in %s", len(removed), folder)
+    return removed
+
+
+def _open_temp(path: Path, binary: bool) -> tuple[io.IOBase, Path]:
+    """A new temp file beside ``path`` (mode 0o666 less the umask) opened for writing, and its path."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    clean_orphans(path.parent)
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+    for _ in range(100):
+        tmp = path.parent / f".{path.name}.{os.urandom(6).hex()}.tmp"
+        try:
+            fd = os.open(tmp, flags, 0o666)  # the kernel applies the umask, as for open(..., "w")
+        except FileExistsError:
+            continue
+        return os.fdopen(fd, "wb" if binary else "w"), tmp
+    raise FileExistsError(f"could not create a temp file beside {path}")
+
+
+def atomic_write_bytes(data: bytes, path: str | os.PathLike, fsync: bool = True) -> None:
+    """Write ``data`` to a temp file in the same folder, fsync (unless ``fsync=False``), then rename
+    over ``path``."""
+    path = Path(path)
+    f, tmp = _open_temp(path, binary=True)
+    try:
+        with f:
+            f.write(data)
             f.flush()
-            os.fsync(f.fileno())
+            if fsync:
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        tmp.unlink(missing_ok=True)
         raise
+
+
+def atomic_save(obj: object, path: str | os.PathLike, fsync: bool = True) -> None:
+    """``torch.save`` ``obj`` to memory, then :func:`atomic_write_bytes` it to ``path``."""
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    atomic_write_bytes(buf.getvalue(), path, fsync=fsync)
 
 
 def atomic_write_text(text: str, path: str | os.PathLike) -> None:
     """Write ``text`` to a temp file in the same folder, then rename over ``path``."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    f, tmp = _open_temp(path, binary=False)
     try:
-        with os.fdopen(fd, "w") as f:
+        with f:
             f.write(text)
         os.replace(tmp, path)
     except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        tmp.unlink(missing_ok=True)
         raise
 
 
