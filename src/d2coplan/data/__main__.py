@@ -10,6 +10,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ..configs import config_dir
 from ..world import WorldConfig
+from .cache import check_cache_dir, check_sizes
 from .dataset import load_or_generate
 
 
@@ -25,10 +26,16 @@ def _size(path: Path) -> str:
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="generate")
 def main(cfg: DictConfig) -> str:
     """Generate the dataset keyed by (world, n_scenes, n_robots, seed) and report where it lies."""
+    # every value is checked (key, value and allowed range named) before any work
+    sizes = {k: cfg[k] for k in ("n_scenes", "n_robots", "seed", "chunk")}
+    check_sizes(**sizes)
+    if cfg.cache_dir is None:
+        raise ValueError("cache_dir=null: this command writes a dataset file; give it a folder")
     world = WorldConfig.from_dict(OmegaConf.to_container(cfg.world, resolve=True))
+    check_cache_dir(cfg.cache_dir)
     t0 = time.perf_counter()
     ds, path, hit = load_or_generate(
-        world, int(cfg.n_scenes), int(cfg.n_robots), int(cfg.seed), cfg.cache_dir, int(cfg.chunk)
+        world, sizes["n_scenes"], sizes["n_robots"], sizes["seed"], cfg.cache_dir, sizes["chunk"]
     )
     dt = time.perf_counter() - t0
     if hit:

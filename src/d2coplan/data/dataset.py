@@ -128,11 +128,18 @@ def generate(
     progress: bool = True,
     labeler=None,
     workers: int | None = None,
+    parts_dir: str | os.PathLike | None = None,
 ) -> SceneDataset:
     """Sample scenes and label them with the Expert, ``chunk`` scenes at a time (chunk ``c`` seeded
-    by ``(seed, c)``, on ``workers`` threads; see :func:`~d2coplan.data.cache.generate_chunks`)."""
+    by ``(seed, c)``, on ``workers`` threads; see :func:`~d2coplan.data.cache.generate_chunks`).
+
+    ``parts_dir`` keeps finished chunks (keyed by :func:`cache_key`), so an interrupted call
+    resumes from them; it is only for the Expert's labels.
+    """
     from ..planners import Expert
 
+    if parts_dir is not None and labeler is not None:
+        raise ValueError("parts_dir keeps Expert-labelled chunks; it cannot be used with a labeler")
     labeler = labeler or Expert(config)
 
     def make(m: int, g: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -140,7 +147,17 @@ def generate(
         labels = labeler(scenes)
         return pack_targets(scenes.targets), scenes.robots.to(torch.int16), labels.to(torch.int8)
 
-    parts = generate_chunks(n_scenes, chunk, seed, make, "labelling scenes", progress, workers)
+    parts = generate_chunks(
+        n_scenes,
+        chunk,
+        seed,
+        make,
+        "labelling scenes",
+        progress,
+        workers,
+        parts_dir=None if parts_dir is None else Path(parts_dir),
+        parts_key=cache_key(config, n_scenes, n_robots, seed, chunk) if parts_dir else "",
+    )
     if parts:
         t, r, y = parts
     else:
@@ -162,14 +179,16 @@ def load_or_generate(
     """Dataset for ``(config, n_scenes, n_robots, seed)``, from ``cache_dir`` when a valid file exists.
 
     Returns ``(dataset, path, cache_hit)``; a missing, partial or corrupted file is regenerated and
-    written atomically. ``cache_dir=None`` keeps everything in memory.
+    written atomically, resuming from the chunks an interrupted run kept. Bad sizes and an
+    unwritable ``cache_dir`` are refused before any work; ``cache_dir=None`` keeps everything in
+    memory.
     """
-    check_sizes(n_scenes, n_robots)
+    check_sizes(n_scenes, n_robots, seed, chunk)
     key = cache_key(config, n_scenes, n_robots, seed, chunk)
     meta = {"world": config.to_dict(), "n_scenes": n_scenes, "n_robots": n_robots, "seed": seed}
 
-    def build() -> dict[str, torch.Tensor]:
-        ds = generate(config, n_scenes, n_robots, seed, chunk, progress)
+    def build(parts_dir: Path | None) -> dict[str, torch.Tensor]:
+        ds = generate(config, n_scenes, n_robots, seed, chunk, progress, parts_dir=parts_dir)
         return {"targets": ds.targets, "robots": ds.robots, "labels": ds.labels}
 
     name = f"scenes-n{n_robots}-s{n_scenes}-seed{seed}-{key}.pt"

@@ -96,9 +96,11 @@ def generate_moving(
     seed: int = 0,
     chunk: int = 500,
     progress: bool = True,
+    parts_dir: str | os.PathLike | None = None,
 ) -> MovingDataset:
     """Sample episodes and label them with the Expert on the next-step truth, ``chunk`` at a time
-    (chunk c seeded by ``(seed, c)``, so a dataset does not depend on what ran before)."""
+    (chunk c seeded by ``(seed, c)``, so a dataset does not depend on what ran before);
+    ``parts_dir`` keeps finished chunks so that an interrupted call resumes from them."""
     from ..planners import Expert
 
     config = moving_config(config)
@@ -112,7 +114,15 @@ def generate_moving(
         return packed.view(m, h1, -1), ep.robots.to(torch.int16), labels.to(torch.int8)
 
     t, r, y = generate_chunks(
-        n_scenes, chunk, seed, make, "labelling episodes", progress, salt=7_919
+        n_scenes,
+        chunk,
+        seed,
+        make,
+        "labelling episodes",
+        progress,
+        salt=7_919,
+        parts_dir=None if parts_dir is None else Path(parts_dir),
+        parts_key=moving_cache_key(config, n_scenes, n_robots, seed, chunk) if parts_dir else "",
     )
     return MovingDataset(config, t, r, y, seed)
 
@@ -128,16 +138,16 @@ def load_or_generate_moving(
 ) -> tuple[MovingDataset, Path | None, bool]:
     """Moving-target dataset, from ``cache_dir`` when a valid file exists: ``(dataset, path, hit)``.
 
-    A missing, stale or corrupted file is regenerated and written atomically; ``cache_dir=None``
-    keeps everything in memory.
+    A missing, stale or corrupted file is regenerated and written atomically, resuming from the
+    chunks an interrupted run kept; ``cache_dir=None`` keeps everything in memory.
     """
-    check_sizes(n_scenes, n_robots)
+    check_sizes(n_scenes, n_robots, seed, chunk)
     key = moving_cache_key(config, n_scenes, n_robots, seed, chunk)
     world = moving_config(config)
     meta = {"world": world.to_dict(), "n_scenes": n_scenes, "n_robots": n_robots, "seed": seed}
 
-    def build() -> dict[str, torch.Tensor]:
-        ds = generate_moving(config, n_scenes, n_robots, seed, chunk, progress)
+    def build(parts_dir: Path | None) -> dict[str, torch.Tensor]:
+        ds = generate_moving(config, n_scenes, n_robots, seed, chunk, progress, parts_dir)
         return {"occupancy": ds.occupancy, "robots": ds.robots, "labels": ds.labels}
 
     name = f"moving-n{n_robots}-s{n_scenes}-seed{seed}-{key}.pt"
