@@ -207,9 +207,9 @@ def generate_chunks(
             )
 
     def keep(c: int, part: Sequence[torch.Tensor]) -> None:
-        done[c] = part
         if parts_dir is not None:
             _save_part(parts_dir, parts_key, c, part)
+        done[c] = part  # after the save: an interrupted save is retried on the way out
 
     bar = progress_bar(
         total=n_items,
@@ -235,10 +235,11 @@ def generate_chunks(
     except BaseException:
         pool.shutdown(wait=True, cancel_futures=True)  # only the running chunks finish
         if parts_dir is not None:
-            try:
-                for fut in pending:
-                    if fut.done() and not fut.cancelled() and fut.exception() is None:
-                        keep(futures[fut], fut.result())
+            try:  # every chunk that finished and is not kept yet, the running ones included
+                for fut, c in futures.items():
+                    ok = fut.done() and not fut.cancelled() and fut.exception() is None
+                    if ok and c not in done:
+                        keep(c, fut.result())
             except OSError as err:  # e.g. the disk is full: the original error matters more
                 log.warning("could not keep the running chunks in %s: %s", parts_dir, err)
             log.warning(
