@@ -58,7 +58,10 @@ def check_robots(grid: int, robots: torch.Tensor, dtype: torch.dtype | None = to
         raise TypeError(f"robots must hold integer cells, got {robots.dtype}")
     if robots.dim() < 2 or robots.shape[-1] != 2:
         raise ValueError(f"robots must be [B, N, 2] (row, col), got shape {tuple(robots.shape)}")
-    if robots.numel() and (int(robots.min()) < 0 or int(robots.max()) >= grid):
+    if not robots.numel():
+        return
+    lo, hi = torch.stack(torch.aminmax(robots)).tolist()  # one device sync
+    if lo < 0 or hi >= grid:
         bad = robots[(robots < 0) | (robots >= grid)][0].item()
         raise ValueError(f"robot coordinate {bad} is off the grid; allowed: [0, {grid - 1}]")
 
