@@ -1,0 +1,246 @@
+"""Per-robot programs (torch.export and ONNX) and per-robot DG equal the batched planners."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from d2coplan.deploy import (
+    RobotPrograms,
+    dg_message_bytes,
+    export_planner,
+    robot_inputs,
+    robot_stages,
+    run_scenes,
+    run_team,
+    team_dg,
+)
+from d2coplan.export import main as export_main
+from d2coplan.export import parse_args
+from d2coplan.nn import D2CoPlan, save_checkpoint
+from d2coplan.planners import DecentralizedGreedy
+from d2coplan.planners.learned import LearnedPlanner
+from d2coplan.world import Scenes, WorldConfig, adjacency, sample_scenes
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+TINY = WorldConfig(grid=40, step=8, sensing_range=3, comm_range=12.0)
+PAPER = WorldConfig()
+#: crop features 18 -> 16 (Horner: F_out <= F_in) -> 24 (taps: F_out > F_in): both splits
+TINY_KW = {"grid": 40, "step": 8, "sensing_range": 3, "encoder": "crop", "gnn_features": (16, 24)}
+
+
+def onnx_or_skip() -> str:
+    pytest.importorskip("onnxruntime")
+    pytest.importorskip("onnxscript")
+    return "onnx"
+
+
+BACKENDS = ["torch", "onnx"]
+
+
+def untrained(seed: int, **kw) -> D2CoPlan:
+    """An untrained network with random (non-zero) biases, so that logits have no exact ties."""
+    torch.manual_seed(seed)
+    model = D2CoPlan(**kw).eval()
+    with torch.no_grad():
+        for name, p in model.named_parameters():
+            if name.endswith("bias"):
+                p.normal_(0.0, 0.1)
+    return model
+
+
+def scene_set(config: WorldConfig, seed: int) -> Scenes:
+    """Random scenes of several team sizes plus hand-made ones: corners, borders, isolated robots,
+    a shared cell and a single robot, all on the same kind of target maps."""
+    g = config.grid - 1
+    mid = config.grid // 2
+    hand = [
+        [[0, 0], [0, g], [g, 0], [g, g], [0, mid], [mid, 0], [mid, mid], [mid + 1, mid + 1]],
+        [[mid, mid], [mid, mid], [mid, mid + 3], [g, mid], [g, mid + 2], [0, 1], [1, 0], [g, g]],
+    ]
+    out = []
+    for k, robots in enumerate(hand):
+        t = sample_scenes(config, 1, 1, torch.Generator().manual_seed(seed + k)).targets
+        out.append(Scenes(targets=t, robots=torch.tensor([robots]), batch_size=[1]))
+    for n, count in ((1, 2), (3, 3), (8, 4), (15, 4)):
+        out.append(sample_scenes(config, count, n, torch.Generator().manual_seed(seed + 10 * n)))
+    return out
+
+
+def check_cases(config: WorldConfig, scenes: list[Scenes]) -> None:
+    """The scene set really holds isolated robots and robots on the border."""
+    isolated = sum(int((adjacency(config, s.robots).sum(-1) == 0).sum()) for s in scenes)
+    border = sum(
+        int(((s.robots == 0) | (s.robots == config.grid - 1)).any(-1).sum()) for s in scenes
+    )
+    assert isolated >= 5 and border >= 10
+
+
+def assert_same_as_batched(
+    programs: RobotPrograms, model: D2CoPlan, config: WorldConfig, scenes: list[Scenes]
+) -> None:
+    planner = LearnedPlanner(model, config)
+    for s in scenes:
+        acts, logits = run_scenes(programs, config, s)
+        ref_logits = planner.logits(s)
+        assert torch.equal(acts, planner(s)), (acts, planner(s))
+        assert torch.allclose(logits, ref_logits, atol=1e-4, rtol=1e-4)
+
+
+@pytest.fixture(scope="module", params=[1, 2], ids=["K1", "K2"])
+def tiny_export(request, tmp_path_factory) -> tuple[D2CoPlan, Path]:
+    k = request.param
+    model = untrained(k, **TINY_KW, k_hops=k)
+    formats = ["torch"]
+    try:
+        import onnxruntime  # noqa: F401
+        import onnxscript  # noqa: F401
+
+        formats.append("onnx")
+    except ImportError:
+        pass
+    out = tmp_path_factory.mktemp(f"tiny_k{k}")
+    export_planner(model, out, max_neighbours=8, formats=formats)
+    return model, out
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_programs_equal_batched_planner(tiny_export, backend: str) -> None:
+    model, out = tiny_export
+    if backend == "onnx":
+        onnx_or_skip()
+    scenes = scene_set(TINY, seed=100 + model.k_hops)
+    check_cases(TINY, scenes)
+    programs = RobotPrograms(out, backend)
+    assert programs.n_stages == 1 + 2 * model.k_hops  # rounds = layers x K
+    assert_same_as_batched(programs, model, TINY, scenes)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_padding_rows_are_ignored(tiny_export, backend: str) -> None:
+    model, out = tiny_export
+    if backend == "onnx":
+        onnx_or_skip()
+    programs = RobotPrograms(out, backend)
+    rng = np.random.default_rng(0)
+    for stage in range(1, programs.n_stages):
+        spec = programs.stages[stage]["inputs"]
+        state = rng.normal(size=spec[0]["shape"]).astype(np.float32)
+        msgs = rng.normal(size=spec[1]["shape"]).astype(np.float32)
+        s_row = rng.uniform(0.1, 1.0, size=spec[2]["shape"]).astype(np.float32)
+        mask = np.zeros(spec[3]["shape"], dtype=bool)
+        mask[:3] = True
+        junk_msgs, junk_row = msgs.copy(), s_row.copy()
+        junk_msgs[3:] = 1e30
+        junk_row[3:] = 7.0
+        a = programs.run(stage, state, msgs * mask[:, None], s_row * mask, mask)
+        b = programs.run(stage, state, junk_msgs, junk_row, mask)
+        assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+
+
+def test_message_bytes(tiny_export) -> None:
+    model, out = tiny_export
+    programs = RobotPrograms(out, "torch")
+    manifest = json.loads((out / "manifest.json").read_text())
+    k = model.k_hops
+    # layer 0 (18 -> 16, Horner) sends 16 floats per round, layer 1 (16 -> 24, taps) 16
+    assert manifest["message_floats"] == [16] * k + [16] * k
+    assert manifest["message_bytes_per_decision"] == 4 * 32 * k
+    s = sample_scenes(TINY, 1, 10, torch.Generator().manual_seed(5))
+    res = run_team(programs, *robot_inputs(TINY, s))
+    deg = adjacency(TINY, s.robots)[0].sum(-1).numpy()
+    assert (res.bytes_sent == 4 * 32 * k).all()
+    assert np.array_equal(res.bytes_received, deg * 4 * 32 * k)
+    assert res.rounds == 2 * k
+
+
+def test_full_map_encoder_programs(tmp_path: Path) -> None:
+    model = untrained(3, **{**TINY_KW, "encoder": "full"}, k_hops=1)
+    export_planner(model, tmp_path, max_neighbours=8, formats=["torch"])
+    scenes = scene_set(TINY, seed=7)
+    assert_same_as_batched(RobotPrograms(tmp_path, "torch"), model, TINY, scenes)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("k", [1, 2])
+def test_paper_default_architecture_both_formats(tmp_path: Path, k: int) -> None:
+    """The default planner (crop encoder, gnn [512, 128]) on the paper world, N up to 50."""
+    model = untrained(10 + k, grid=100, encoder="crop", k_hops=k)
+    formats = ["torch"]
+    try:
+        import onnxruntime  # noqa: F401
+        import onnxscript  # noqa: F401
+
+        formats.append("onnx")
+    except ImportError:
+        pass
+    export_planner(model, tmp_path, formats=formats)
+    scenes = scene_set(PAPER, seed=20 + k)[:3]
+    scenes.append(sample_scenes(PAPER, 2, 50, torch.Generator().manual_seed(k)))
+    check_cases(PAPER, scenes[:2])
+    for backend in formats:
+        assert_same_as_batched(RobotPrograms(tmp_path, backend), model, PAPER, scenes)
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    # layer 0 258 -> 512 (taps: sends its 258 inputs), layer 1 512 -> 128 (Horner: sends 128)
+    assert manifest["message_bytes_per_decision"] == 4 * k * (258 + 128)
+
+
+def test_export_cli(tmp_path: Path) -> None:
+    model = untrained(4, **TINY_KW, k_hops=1)
+    ck = save_checkpoint(tmp_path / "planner.pt", model, {"world_config": TINY.to_dict()})
+    manifest = export_main([f"planner.checkpoint={ck}", "formats=torch", "max_neighbours=6"])
+    assert manifest == tmp_path / "robot_programs" / "manifest.json"
+    meta = json.loads(manifest.read_text())
+    assert meta["max_neighbours"] == 6 and meta["extra"]["world_config"] == TINY.to_dict()
+    assert [s["name"] for s in meta["stages"]] == ["encode", "hop1", "hop2"]
+    planner = LearnedPlanner.from_checkpoint(ck)
+    s = sample_scenes(TINY, 4, 6, torch.Generator().manual_seed(9))
+    acts, _ = run_scenes(RobotPrograms(manifest.parent, "torch"), TINY, s)
+    assert torch.equal(acts, planner(s))
+
+
+def test_export_cli_rejects_bad_arguments(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="required"):
+        parse_args([])
+    with pytest.raises(ValueError, match="unknown key"):
+        parse_args(["planner.checkpoint=a.pt", "outdir=x"])
+    with pytest.raises(ValueError, match="key=value"):
+        parse_args(["planner.checkpoint"])
+    with pytest.raises(ValueError, match="formats"):
+        export_planner(untrained(0, **TINY_KW), tmp_path, formats=["tflite"])
+
+
+def test_non_graph_filter_layers_are_refused() -> None:
+    model = D2CoPlan(**TINY_KW, layer="torch_geometric.nn.GCNConv")
+    with pytest.raises(TypeError, match="graph-filter"):
+        robot_stages(model)
+
+
+def test_too_many_neighbours_is_a_clear_error(tmp_path: Path) -> None:
+    model = untrained(5, **TINY_KW)
+    export_planner(model, tmp_path, max_neighbours=1, formats=["torch"])
+    robots = torch.tensor([[[10, 10], [10, 12], [12, 10]]])
+    t = sample_scenes(TINY, 1, 1, torch.Generator().manual_seed(0)).targets
+    s = Scenes(targets=t, robots=robots, batch_size=[1])
+    with pytest.raises(ValueError, match="max_neighbours=1"):
+        run_scenes(RobotPrograms(tmp_path, "torch"), TINY, s)
+
+
+@pytest.mark.parametrize("config", [TINY, PAPER], ids=["tiny", "paper"])
+def test_robot_dg_equals_decentralized_greedy(config: WorldConfig) -> None:
+    dg = DecentralizedGreedy(config)
+    scenes = scene_set(config, seed=3)
+    if config is PAPER:
+        scenes.append(sample_scenes(config, 3, 50, torch.Generator().manual_seed(1)))
+    check_cases(config, scenes[:2] if config is PAPER else scenes)
+    for s in scenes:
+        mine = torch.stack(
+            [torch.from_numpy(team_dg(config, s[b : b + 1])[0]) for b in range(s.batch_size[0])]
+        )
+        assert torch.equal(mine, dg(s))
+    assert dg_message_bytes(PAPER) == 352 + 6  # 53 x 53 bits, cell and id
