@@ -136,7 +136,7 @@ def test_padding_rows_are_ignored(tiny_export, backend: str) -> None:
         mask = np.zeros(spec[3]["shape"], dtype=bool)
         mask[:3] = True
         junk_msgs, junk_row = msgs.copy(), s_row.copy()
-        junk_msgs[3:] = 1e30
+        junk_msgs[3:] = np.nan
         junk_row[3:] = 7.0
         a = programs.run(stage, state, msgs * mask[:, None], s_row * mask, mask)
         b = programs.run(stage, state, junk_msgs, junk_row, mask)
