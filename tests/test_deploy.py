@@ -157,6 +157,11 @@ def test_message_bytes(tiny_export) -> None:
     assert (res.bytes_sent == 4 * 32 * k).all()
     assert np.array_equal(res.bytes_received, deg * 4 * 32 * k)
     assert res.rounds == 2 * k
+    # the order robots run in within a round changes nothing (rounds are synchronous)
+    rev = run_team(programs, *robot_inputs(TINY, s), order=list(range(9, -1, -1)))
+    assert np.array_equal(rev.actions, res.actions) and np.array_equal(rev.logits, res.logits)
+    with pytest.raises(ValueError, match="permutation"):
+        run_team(programs, *robot_inputs(TINY, s), order=[0] * 10)
 
 
 def test_full_map_encoder_programs(tmp_path: Path) -> None:

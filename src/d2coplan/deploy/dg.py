@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import torch
@@ -44,11 +45,17 @@ def dg_message_bytes(config: WorldConfig) -> int:
     return math.ceil(window_size(config) ** 2 / 8) + 2 * 2 + 2
 
 
-def team_dg(config: WorldConfig, scene: Scenes) -> tuple[np.ndarray, np.ndarray]:
+def team_dg(
+    config: WorldConfig,
+    scene: Scenes,
+    clock: Callable[[], float] = time.perf_counter,
+    order: Sequence[int] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """Every robot's own DG on one scene: actions ``[N]`` and each robot's compute seconds ``[N]``.
 
     Building the messages (each robot's window) is not timed; each robot's time covers painting
-    the windows it received, its footprints and its greedy.
+    the windows it received, its footprints and its greedy, read with ``clock``; robots run in
+    ``order`` (default ``0 .. N-1``; the actions do not depend on it).
     """
     if scene.batch_size[0] != 1:
         raise ValueError(f"team_dg takes one scene, got a batch of {scene.batch_size[0]}")
@@ -58,10 +65,10 @@ def team_dg(config: WorldConfig, scene: Scenes) -> tuple[np.ndarray, np.ndarray]
     hood = adjacency(config, scene.robots)[0] | torch.eye(n, dtype=torch.bool)
     actions = np.zeros(n, dtype=np.int64)
     seconds = np.zeros(n)
-    for i in range(n):
+    for i in range(n) if order is None else order:
         ids = hood[i].nonzero().squeeze(1)  # what robot i received (and its own message)
         cells, wins = robots[ids], windows[ids]
-        t = time.perf_counter()
+        t = clock()
         actions[i] = robot_dg(config, i, ids, cells, wins)
-        seconds[i] = time.perf_counter() - t
+        seconds[i] = clock() - t
     return actions, seconds

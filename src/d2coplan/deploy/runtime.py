@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -127,13 +128,21 @@ def neighbour_rows(shift: np.ndarray, max_neighbours: int) -> list[tuple[np.ndar
 
 
 def run_team(
-    programs: RobotPrograms, windows: np.ndarray, pos: np.ndarray, shift: np.ndarray
+    programs: RobotPrograms,
+    windows: np.ndarray,
+    pos: np.ndarray,
+    shift: np.ndarray,
+    clock: Callable[[], float] = time.perf_counter,
+    order: Sequence[int] | None = None,
 ) -> TeamResult:
     """One decision of a team of robots that share only messages (the deployment reference).
 
     ``windows [N, C, W, W]``, ``pos [N, 2]``, ``shift [N, N]`` (robot ``i`` reads row ``i`` only).
     Rounds are synchronous: every robot runs a stage, then every robot's message reaches its
-    neighbours. Returns actions, logits and per-robot compute seconds and message bytes.
+    neighbours. Returns actions, logits and per-robot compute seconds (read with ``clock``, e.g.
+    ``time.thread_time`` for CPU time on a loaded machine) and message bytes. ``order`` is the
+    order in which robots run within a round (results do not depend on it; timings of the robot
+    that runs first after another stage's programs include their cache misses).
     """
     n = windows.shape[0]
     d = programs.max_neighbours
@@ -146,11 +155,14 @@ def run_team(
     msgs: list[np.ndarray] = [np.empty(0, np.float32)] * n
     sent = np.zeros(n, dtype=np.int64)
     received = np.zeros(n, dtype=np.int64)
+    order = list(range(n)) if order is None else [int(i) for i in order]
+    if sorted(order) != list(range(n)):
+        raise ValueError(f"order must be a permutation of range({n})")
     per = np.zeros(n)
-    for i in range(n):
-        t = time.perf_counter()
+    for i in order:
+        t = clock()
         states[i], msgs[i] = programs.run(0, windows[i : i + 1], pos[i : i + 1])
-        per[i] = time.perf_counter() - t
+        per[i] = clock() - t
     stage_s.append(per)
     compute += per
     for stage in range(1, programs.n_stages):
@@ -168,11 +180,11 @@ def run_team(
             inboxes.append(box)
         per = np.zeros(n)
         new_states, new_msgs = list(states), list(msgs)
-        for i in range(n):
+        for i in order:
             _, s_row, mask = rows[i]
-            t = time.perf_counter()
+            t = clock()
             new_states[i], new_msgs[i] = programs.run(stage, states[i], inboxes[i], s_row, mask)
-            per[i] = time.perf_counter() - t
+            per[i] = clock() - t
         states, msgs = new_states, new_msgs
         stage_s.append(per)
         compute += per
