@@ -220,6 +220,19 @@ def test_export_cli_rejects_bad_arguments(tmp_path: Path) -> None:
         export_planner(untrained(0, **TINY_KW), tmp_path, formats=["tflite"])
 
 
+def test_tampered_program_is_refused(tmp_path: Path) -> None:
+    export_planner(untrained(6, **TINY_KW), tmp_path, formats=["torch"])
+    RobotPrograms(tmp_path, "torch")
+    with pytest.raises(ValueError, match="onnx"):
+        RobotPrograms(tmp_path, "onnx")
+    f = tmp_path / "torch" / "hop1.pt2"
+    data = bytearray(f.read_bytes())
+    data[len(data) // 2] ^= 1
+    f.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match="SHA-256"):
+        RobotPrograms(tmp_path, "torch")
+
+
 def test_non_graph_filter_layers_are_refused() -> None:
     model = D2CoPlan(**TINY_KW, layer="torch_geometric.nn.GCNConv")
     with pytest.raises(TypeError, match="graph-filter"):

@@ -9,6 +9,7 @@ messages its neighbours sent in the previous round.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import time
@@ -48,6 +49,10 @@ class RobotPrograms:
         self.max_neighbours = int(self.manifest["max_neighbours"])
         self.stages = self.manifest["stages"]
         files = [self.folder / s["files"][backend]["path"] for s in self.stages]
+        for stage, f in zip(self.stages, files, strict=True):
+            want = stage["files"][backend]["sha256"]
+            if not f.is_file() or hashlib.sha256(f.read_bytes()).hexdigest() != want:
+                raise ValueError(f"{f} is missing or does not match its SHA-256 in {path}")
         if backend == "torch":
             self._programs = [torch.export.load(str(f)).module() for f in files]
             self._run = self._run_torch

@@ -5,6 +5,14 @@ the message sizes; ``<out>/torch/<stage>.pt2`` are ``torch.export`` programs
 (``torch.export.load(path).module()``), ``<out>/onnx/<stage>.onnx`` ONNX models (opset of the
 ``torch.onnx`` dynamo exporter, weights inside the file). Neighbour inputs are padded to a fixed
 ``max_neighbours`` with a mask (see :mod:`d2coplan.deploy.programs`).
+
+Why these formats: ``torch.export`` is the torch-native one because TorchScript is deprecated in
+torch 2.x (``torch.jit.script`` warns), and because the ONNX exporter of torch 2.13 itself goes
+through ``torch.export``: both files come from the same traced graph. ONNX runs without torch
+(onnxruntime: 20-50 us per stage on this CPU), which is what a robot's computer would carry.
+Fixed shapes (padding + mask) rather than a dynamic neighbour axis: an isolated robot has zero
+neighbours, and ``torch.export`` specialises sizes 0 and 1, so a fixed ``D`` is the shape that
+exports cleanly and runs every team.
 """
 
 from __future__ import annotations
@@ -148,6 +156,15 @@ def export_planner(
         "message_rounds": len(infos) - 1,
         "message_floats": [i.out_message for i in infos if i.out_message],
         "message_bytes_per_decision": message_bytes(infos),
+        "conventions": {
+            "window": "the robot's local map as an egocentric W x W window (float 0/1 targets "
+            "inside its plus-shaped footprint union, zero off the grid), see d2coplan.world.windows",
+            "pos": "the robot's (row, col) cell as float",
+            "messages": "neighbours' messages of the previous round, rows in any fixed order, "
+            "padded to max_neighbours",
+            "s_row": "S_ij of those neighbours (graph shift operator row; lambda_max is given)",
+            "mask": "true for real rows; padded rows are ignored",
+        },
         "stages": entries,
         "extra": dict(extra or {}),
     }
