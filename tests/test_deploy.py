@@ -262,3 +262,25 @@ def test_robot_dg_equals_decentralized_greedy(config: WorldConfig) -> None:
         )
         assert torch.equal(mine, dg(s))
     assert dg_message_bytes(PAPER) == 352 + 6  # 53 x 53 bits, cell and id
+
+
+@pytest.mark.slow
+def test_decentralized_benchmark_runs(tmp_path: Path) -> None:
+    """The benchmark script runs end to end (tiny settings) and checks its own actions."""
+    import subprocess
+    import sys
+
+    onnx_or_skip()
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "decentralized.py"
+    fig = tmp_path / "rt.png"
+    out = subprocess.run(
+        [sys.executable, str(script), "--ns", "4,6", "--scenes", "1", "--repeat", "1"]
+        + ["--figure", str(fig)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.count("| 4 |") == 1 and "| 6 |" in out.stdout
+    assert "sends 1544 B in 2 rounds" in out.stdout
+    assert fig.stat().st_size > 10_000
