@@ -30,9 +30,9 @@ from typing import Any
 
 import torch
 from torch import nn
-from tqdm.auto import tqdm
 
 from ..nn.checkpoint import read_checkpoint, write_checkpoint
+from ..progress import progress
 from .config import TrainConfig
 from .loggers import LOG_DIR, make_logger
 
@@ -259,7 +259,7 @@ class Trainer:
             except Exception as err:  # logs keep going even if counters are not restored
                 log.warning("could not restore the logger state (%s)", err)
 
-        bar = tqdm(
+        bar = progress(
             total=opts.epochs,
             initial=start,
             desc="training",

@@ -44,7 +44,9 @@ def plus_mask(config: WorldConfig, device: torch.device | str | None = None) -> 
 def crop_windows(values: torch.Tensor, robots: torch.Tensor, half: int) -> torch.Tensor:
     """Square crops of half-width ``half`` centred on ``robots``: ``[B, N, *C, W, W]``.
 
-    ``values [B, *C, G, G]`` (any dtype), robots long ``[B, N, 2]``; off-grid cells are zero.
+    ``values [B, *C, G, G]`` (any dtype), robots long ``[B, N, 2]``; off-grid cells are zero. The
+    padded map is viewed as all its ``W x W`` windows (``unfold``, no copy) and only the robots'
+    ones are gathered.
     """
     b, n = robots.shape[:2]
     g = values.shape[-1]
@@ -52,16 +54,12 @@ def crop_windows(values: torch.Tensor, robots: torch.Tensor, half: int) -> torch
     w = 2 * half + 1
     flat = values.reshape(b, -1, g, g)
     if flat.dtype == torch.bool:
-        padded = F.pad(flat.to(torch.uint8), (half, half, half, half)).bool()
+        padded = F.pad(flat.view(torch.uint8), (half, half, half, half)).view(torch.bool)
     else:
         padded = F.pad(flat, (half, half, half, half))
-    gp = g + 2 * half
-    ar = torch.arange(w, device=robots.device)
-    r, c = robots[..., None, None, 0], robots[..., None, None, 1]  # padded corner of the window
-    idx = (r + ar[:, None]) * gp + (c + ar[None, :])  # [B, N, W, W]
-    src = padded.reshape(b, flat.shape[1], gp * gp)
-    out = src.gather(2, idx.reshape(b, 1, n * w * w).expand(b, flat.shape[1], n * w * w))
-    out = out.view(b, flat.shape[1], n, w, w).transpose(1, 2)
+    views = padded.unfold(2, w, 1).unfold(3, w, 1)  # [B, C, G, G, W, W]: window at each cell
+    scene = torch.arange(b, device=robots.device)[:, None].expand(b, n)
+    out = views[scene, :, robots[..., 0], robots[..., 1]]  # [B, N, C, W, W]
     return out.reshape(b, n, *lead, w, w)
 
 
