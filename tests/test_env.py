@@ -32,7 +32,9 @@ _DIRS = ((0, 0), (-1, 0), (1, 0), (0, -1), (0, 1))
 
 
 def make_env(world: WorldConfig = SMALL, **kw) -> CoverageEnv:
-    kw = {"num_envs": 4, "n_robots": 5, "max_steps": 6, "seed": 0, **kw}
+    """A small env with the full-map observations (``obs="map"``); tests/test_env_*.py cover the
+    window and flat options."""
+    kw = {"num_envs": 4, "n_robots": 5, "max_steps": 6, "seed": 0, "obs": "map", **kw}
     return CoverageEnv(world=world, **kw)
 
 
@@ -122,7 +124,8 @@ def test_check_env_specs_covered_once_marginal() -> None:
 def test_default_constructor() -> None:
     env = CoverageEnv()
     assert env.batch_size == torch.Size([4])
-    assert env.observation_spec["agents", "local_map"].shape == (4, 20, 100, 100)
+    assert env.obs == "window" and env.n_agents == 20
+    assert env.observation_spec["agents", "window"].shape == (4, 20, 53, 53)
     assert env.action_spec.shape == (4,)
     assert env.full_action_spec[ACTION_KEY].shape == (4, 20)
 
@@ -139,13 +142,13 @@ def test_rollout_shapes(world: WorldConfig) -> None:
     assert r["agents", "adjacency"].shape == (b, t, n, n)
     assert r["agents", "graph_shift"].shape == (b, t, n, n)
     assert r["next", "agents", "reward"].shape == (b, t, n, 1)
-    assert r["targets"].shape == (b, t, g, g)
+    assert r["privileged", "targets"].shape == (b, t, g, g)
     assert r["next", "done"].shape == (b, t, 1)
     assert r["next", "done"][:, -1].all() and not r["next", "done"][:, :-1].any()
     assert not r["next", "terminated"].any()
     if world.moving:
         assert r["agents", "local_map_history"].shape == (b, t, n, world.history, g, g)
-        assert r["next_targets"].shape == (b, t, g, g)
+        assert r["privileged", "next_targets"].shape == (b, t, g, g)
 
 
 def test_observations_match_world() -> None:
@@ -153,8 +156,8 @@ def test_observations_match_world() -> None:
     td = env.reset()
     scenes = env.scenes()
     torch.testing.assert_close(td["agents", "local_map"], local_maps(SMALL, scenes))
-    assert torch.equal(td["agents", "position"], scenes.robots)
-    assert torch.equal(td["targets"], scenes.targets)
+    assert torch.equal(td["agents", "position"], scenes.robots.float())
+    assert torch.equal(td["privileged", "targets"], scenes.targets)
 
 
 def test_observations_stay_in_spec() -> None:
@@ -178,7 +181,7 @@ def test_same_seed_same_episode() -> None:
 
     a, b, c = run(7), run(7), run(8)
     assert (a == b).all()
-    assert not torch.equal(a["targets"], c["targets"])
+    assert not torch.equal(a["privileged", "targets"], c["privileged", "targets"])
     env = make_env(seed=7)
     first = env.reset()
     env.reset()
@@ -201,7 +204,7 @@ def test_partial_reset_only_masked_envs() -> None:
     assert torch.equal(after_td["time"][:, 0], torch.tensor([0, 3, 0, 3]))
     for b in new.nonzero().flatten().tolist():
         assert not torch.equal(after.targets[b], before.targets[b])
-    assert torch.equal(after_td["agents", "position"], after.robots)
+    assert torch.equal(after_td["agents", "position"], after.robots.float())
     assert not after_td["done"].any()
 
 
@@ -231,7 +234,7 @@ def test_reward_equals_reference_loop(world: WorldConfig, covered_once: bool) ->
         r = out[t]["agents", "reward"]
         assert torch.equal(r[..., 0], r[:, :1, 0].expand(b, n)), "team reward is shared"
         assert torch.equal(r[:, 0, 0].long(), rewards[t]), f"reward of step {t}"
-        assert torch.equal(out[t]["agents", "position"], cells[t]), f"robots after step {t}"
+        assert torch.equal(out[t]["agents", "position"], cells[t].float()), f"robots, step {t}"
     if covered_once:  # a static target counts once, so staying put scores nothing the second time
         env = make_env(num_envs=b, n_robots=n, covered_once=True)
         stay = torch.zeros(b, n, dtype=torch.long)
@@ -243,8 +246,8 @@ def test_reward_equals_reference_loop(world: WorldConfig, covered_once: bool) ->
 def test_static_targets_do_not_move() -> None:
     env = make_env(max_steps=5)
     r = env.rollout(5, PlannerPolicy(RandomPlanner(SMALL, 1), SMALL))
-    assert (r["targets"] == r["targets"][:, :1]).all()
-    assert (r["next", "targets"] == r["targets"]).all()
+    assert (r["privileged", "targets"] == r["privileged", "targets"][:, :1]).all()
+    assert (r["next", "privileged", "targets"] == r["privileged", "targets"]).all()
 
 
 def test_moving_first_observation_is_an_episode_sample() -> None:
@@ -253,10 +256,10 @@ def test_moving_first_observation_is_an_episode_sample() -> None:
     td = env.reset()
     ep = sample_episodes(MOVING, 3, 5, torch.Generator().manual_seed(4))
     torch.testing.assert_close(td["agents", "local_map_history"], ep.history(MOVING))
-    assert torch.equal(td["next_targets"], ep.occupancy[:, -1])
-    assert torch.equal(td["targets"], ep.occupancy[:, -2])
+    assert torch.equal(td["privileged", "next_targets"], ep.occupancy[:, -1])
+    assert torch.equal(td["privileged", "targets"], ep.occupancy[:, -2])
     nxt = env.step(td.set(ACTION_KEY, torch.zeros(3, 5, dtype=torch.long)))["next"]
-    assert torch.equal(nxt["targets"], ep.occupancy[:, -1])
+    assert torch.equal(nxt["privileged", "targets"], ep.occupancy[:, -1])
     # robots stood still, so the history shifted by one step
     torch.testing.assert_close(
         nxt["agents", "local_map_history"][:, :, :-1], td["agents", "local_map_history"][:, :, 1:]
@@ -294,7 +297,9 @@ def test_planner_policy_flattens_leading_dims() -> None:
     out = policy(r.exclude(ACTION_KEY).clone())
     for t in range(3):
         scenes = Scenes(
-            targets=r["targets"][:, t], robots=r["agents", "position"][:, t], batch_size=[4]
+            targets=r["privileged", "targets"][:, t],
+            robots=r["agents", "position"][:, t].long(),
+            batch_size=[4],
         )
         assert torch.equal(out[ACTION_KEY][:, t], Expert(SMALL)(scenes))
 
@@ -383,7 +388,9 @@ def test_learned_planner_as_policy(tmp_path) -> None:
     assert r["agents", "action"].shape == (2, 3, 4)
     for t in range(3):
         scenes = Scenes(
-            targets=r["targets"][:, t], robots=r["agents", "position"][:, t], batch_size=[2]
+            targets=r["privileged", "targets"][:, t],
+            robots=r["agents", "position"][:, t].long(),
+            batch_size=[2],
         )
         assert torch.equal(r["agents", "action"][:, t], planner(scenes))
 

@@ -17,6 +17,21 @@ step only:
   :func:`~d2coplan.world.motion.sample_episodes`'s sample for the same generator state.
 * ``covered_once``: a cell counts when it holds a target (an identity, for moving targets) never
   covered before in the episode; covering it marks every target in it as covered.
+
+Observations (``obs=``) -- every option carries the same world, only its layout differs:
+
+* ``"window"`` (default): each robot's local map as an egocentric ``W x W`` bool window
+  (:mod:`d2coplan.world.windows`, ``W = 2 (step + sensing_range) + 1``), built straight from the
+  target map; never a ``[B, N, G, G]`` tensor. It is what a robot has, what the planner network
+  reads (``local_window``) and 1/3.6 of the full map's cells at paper values, stored as bool
+  (1 byte) instead of float (4 bytes): hence the default.
+* ``"flat"``: the same window channels, flattened and cast to float, with the normalised position
+  appended: one ``("agents", "observation")`` vector per robot for MLP learners.
+* ``"map"``: today's full ``G x G`` float local maps (kept so nothing that used them breaks).
+
+Moving-target history windows are in the frame of the robot's *current* cell (channel ``h`` = the
+targets it saw at step ``t - H + 1 + h`` inside its window of that step, cropped around ``p_t``):
+the part of an old window that lies outside today's ``W x W`` square is not kept.
 """
 
 from __future__ import annotations
@@ -34,7 +49,6 @@ from ..world import (
     Scenes,
     WorldConfig,
     adjacency,
-    box_mask,
     chosen_footprints,
     graph_shift,
     local_map_masks,
@@ -42,8 +56,16 @@ from ..world import (
     sample_scenes,
     union_mask,
 )
+from ..world.windows import crop_windows, local_windows, plus_mask, window_half, window_size
 
 REWARDS = ("team", "marginal")
+OBSERVATIONS = ("window", "flat", "map")
+
+#: The group of keys only centralized planners (Expert, Oracle) may read.
+PRIVILEGED = "privileged"
+TARGETS_KEY = (PRIVILEGED, "targets")
+NEXT_TARGETS_KEY = (PRIVILEGED, "next_targets")
+UNCOVERED_KEY = (PRIVILEGED, "uncovered_targets")
 
 
 def _check_count(name: str, value: Any, low: int) -> int:
@@ -55,28 +77,93 @@ def _check_count(name: str, value: Any, low: int) -> int:
     return value
 
 
+def marginal_gains(boxes: torch.Tensor, scoring: torch.Tensor) -> torch.Tensor:
+    """Each robot's gain in robot-index order: long ``[B, N]`` from boxes ``[B, N, 4]``, scoring
+    bool ``[B, G, G]``.
+
+    Robot i gains the scoring cells inside its box that no robot ``j < i`` covers, i.e. every
+    scoring cell is credited to the lowest-index robot whose box holds it; the gains sum to the
+    team coverage. Works on the list of scoring cells (``[K, N]``), never on ``[B, N, G, G]``.
+    """
+    b, n = boxes.shape[:2]
+    g = scoring.shape[-1]
+    scene, cell = scoring.reshape(b, g * g).nonzero(as_tuple=True)  # [K]
+    r, c = (cell // g)[:, None], (cell % g)[:, None]
+    bx = boxes[scene]  # [K, N, 4]
+    inside = (r >= bx[..., 0]) & (r <= bx[..., 1]) & (c >= bx[..., 2]) & (c <= bx[..., 3])
+    idx = torch.arange(n, device=boxes.device).expand_as(inside)
+    first = torch.where(inside, idx, n).amin(1)  # lowest robot holding the cell; n: none
+    hit = first < n
+    gains = torch.zeros(b * n, dtype=torch.long, device=boxes.device)
+    gains.index_add_(0, scene[hit] * n + first[hit], torch.ones_like(first[hit]))
+    return gains.view(b, n)
+
+
+def flat_channels(world: WorldConfig, covered_once: bool) -> int:
+    """Window channels in ``("agents", "observation")``: ``H`` (moving) or 1, plus 1 with
+    ``covered_once``."""
+    return (int(world.history) if world.moving else 1) + int(covered_once)
+
+
+def flat_size(world: WorldConfig, covered_once: bool) -> int:
+    """Length ``D = C W^2 + 2`` of a robot's flat observation (window channels, then position)."""
+    return flat_channels(world, covered_once) * window_size(world) ** 2 + 2
+
+
+def split_observation(
+    world: WorldConfig, observation: torch.Tensor, covered_once: bool
+) -> dict[str, torch.Tensor]:
+    """Undo the flat layout: ``[..., D]`` -> ``window``/``window_history``/``covered_window`` bool
+    ``[..., (H,) W, W]`` and ``position`` float ``[..., 2]`` cells."""
+    w, h = window_size(world), int(world.history)
+    c = flat_channels(world, covered_once)
+    lead = observation.shape[:-1]
+    chans = observation[..., : c * w * w].reshape(*lead, c, w, w) > 0.5
+    out: dict[str, torch.Tensor] = {}
+    if world.moving:
+        out["window_history"] = chans[..., :h, :, :]
+        out["window"] = chans[..., h - 1, :, :]
+    else:
+        out["window"] = chans[..., 0, :, :]
+    if covered_once:
+        out["covered_window"] = chans[..., -1, :, :]
+    out["position"] = observation[..., -2:] * max(int(world.grid) - 1, 1)
+    return out
+
+
 class CoverageEnv(EnvBase):
     """``num_envs`` coverage scenes with ``n_robots`` robots each, stepped in lockstep.
 
-    Keys (``B = num_envs``, ``N = n_robots``, ``G = world.grid``, ``H = world.history``):
+    Keys (``B = num_envs``, ``N = n_robots``, ``G = world.grid``, ``H = world.history``,
+    ``W = 2 (step + sensing_range) + 1``). Every option:
 
-    * ``("agents", "local_map")`` float ``[B, N, G, G]`` (0/1): targets in robot i's window.
-    * ``("agents", "local_map_history")`` float ``[B, N, H, G, G]``: only when ``world.moving``.
-    * ``("agents", "position")`` long ``[B, N, 2]``: ``(row, col)`` cell.
+    * ``("agents", "position")`` float ``[B, N, 2]``: ``(row, col)`` cell (integral values).
     * ``("agents", "adjacency")`` bool ``[B, N, N]`` and ``("agents", "graph_shift")`` float
       ``[B, N, N]`` (per ``world.graph_shift``): row i is robot i's neighbourhood.
     * ``("agents", "action")`` long ``[B, N]`` in ``[0, 4]`` (``Categorical(5)``).
     * ``("agents", "reward")`` float ``[B, N, 1]``: team coverage (shared) or each robot's marginal
       gain in robot-index order (``reward="marginal"``; they sum to the team coverage).
-    * ``"targets"`` bool ``[B, G, G]``: the global target map at ``t`` -- privileged (Expert only).
-    * ``"next_targets"`` bool ``[B, G, G]``: privileged targets at ``t + 1`` (Oracle); moving only.
-    * ``"uncovered_targets"`` bool ``[B, G, G]``: privileged, only with ``covered_once``: the cells
-      this step would score (targets at ``t + 1`` never covered before), for planners to plan on.
+    * ``("privileged", "targets")`` bool ``[B, G, G]``: the global target map at ``t`` (Expert).
+    * ``("privileged", "next_targets")`` bool ``[B, G, G]``: targets at ``t + 1`` (Oracle); moving.
+    * ``("privileged", "uncovered_targets")`` bool ``[B, G, G]``: only with ``covered_once``: the
+      cells this step would score (targets at ``t + 1`` never covered before).
     * ``"time"`` long ``[B, 1]``: steps since the env's last reset.
     * ``"done"``/``"truncated"`` bool ``[B, 1]`` once ``time >= max_steps``; ``"terminated"`` is
       always False (coverage has no terminal state).
 
-    All randomness comes from one ``torch.Generator`` that :meth:`set_seed` reseeds.
+    ``obs="window"``: ``("agents", "window")`` bool ``[B, N, W, W]`` (targets at ``t`` in the plus
+    window), ``("agents", "window_history")`` bool ``[B, N, H, W, W]`` (moving) and
+    ``("agents", "covered_window")`` bool ``[B, N, W, W]`` (``covered_once``: the cells of the window
+    holding a target at ``t`` that the team already covered).
+    ``obs="flat"``: ``("agents", "observation")`` float ``[B, N, D]``, the window channels
+    (history or window, then covered) flattened, then ``position / (G - 1)``; see
+    :func:`split_observation`. ``obs="map"``: ``("agents", "local_map")`` float ``[B, N, G, G]``,
+    ``("agents", "local_map_history")`` float ``[B, N, H, G, G]`` (moving) and
+    ``("agents", "covered_map")`` float ``[B, N, G, G]`` (``covered_once``).
+
+    ``n_agents`` and ``group_map`` (``{"agents": ["agent_0", ...]}``) follow TorchRL's multi-agent
+    convention. All randomness comes from one ``torch.Generator`` on the env's device that
+    :meth:`set_seed` reseeds; scenes are sampled and stepped on that device.
     """
 
     batch_locked = True
@@ -91,6 +178,7 @@ class CoverageEnv(EnvBase):
         covered_once: bool = False,
         seed: int | None = None,
         device: str | torch.device = "cpu",
+        obs: str = "window",
     ) -> None:
         _check_count("num_envs", num_envs, 1)
         _check_count("n_robots", n_robots, 1)
@@ -101,6 +189,8 @@ class CoverageEnv(EnvBase):
             raise TypeError(f"world must be a WorldConfig or a mapping, got {type(world).__name__}")
         if reward not in REWARDS:
             raise ValueError(f"reward={reward!r} is unknown; allowed: {REWARDS}")
+        if obs not in OBSERVATIONS:
+            raise ValueError(f"obs={obs!r} is unknown; allowed: {OBSERVATIONS}")
         if not isinstance(covered_once, bool):
             raise TypeError(f"covered_once must be a bool, got {covered_once!r}")
         if seed is not None:
@@ -108,7 +198,17 @@ class CoverageEnv(EnvBase):
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.num_envs, self.n_robots, self.world = num_envs, n_robots, world
         self.max_steps, self.reward_kind, self.covered_once = max_steps, reward, covered_once
-        self._generator = torch.Generator()
+        self.obs = obs
+        self.n_agents = n_robots
+        self.group_map = {"agents": [f"agent_{i}" for i in range(n_robots)]}
+        self.half, self.window = window_half(world), window_size(world)
+        w = self.window
+        # the plus mask in the middle of a 3W x 3W canvas: cropping it around W + h + d gives the
+        # plus of a cell displaced by -d, in the current frame (history windows)
+        canvas = torch.zeros(3 * w, 3 * w, dtype=torch.bool, device=self.device)
+        canvas[w : 2 * w, w : 2 * w] = plus_mask(world, self.device)
+        self._plus_canvas = canvas
+        self._generator = torch.Generator(device=self.device)
         self._state: dict[str, torch.Tensor] | None = None
         self._make_specs()
         self.set_seed(seed)
@@ -116,26 +216,44 @@ class CoverageEnv(EnvBase):
     # ------------------------------------------------------------------ specs
     def _make_specs(self) -> None:
         b, n, g, h = self.num_envs, self.n_robots, self.world.grid, self.world.history
-        dev = self.device
+        w, dev = self.window, self.device
         agents = {
-            "local_map": Bounded(0.0, 1.0, shape=(b, n, g, g), dtype=torch.float32, device=dev),
-            "position": Bounded(0, g - 1, shape=(b, n, 2), dtype=torch.long, device=dev),
+            "position": Bounded(0.0, g - 1.0, shape=(b, n, 2), dtype=torch.float32, device=dev),
             "adjacency": Binary(n, shape=(b, n, n), dtype=torch.bool, device=dev),
             "graph_shift": Bounded(0.0, 1.0, shape=(b, n, n), dtype=torch.float32, device=dev),
         }
-        root = {
-            "targets": Binary(g, shape=(b, g, g), dtype=torch.bool, device=dev),
-            "time": Unbounded(shape=(b, 1), dtype=torch.long, device=dev),
-        }
-        if self.world.moving:
-            agents["local_map_history"] = Bounded(
-                0.0, 1.0, shape=(b, n, h, g, g), dtype=torch.float32, device=dev
+        moving, cov = self.world.moving, self.covered_once
+        if self.obs == "window":
+            agents["window"] = Binary(w, shape=(b, n, w, w), dtype=torch.bool, device=dev)
+            if moving:
+                shape = (b, n, h, w, w)
+                agents["window_history"] = Binary(w, shape=shape, dtype=torch.bool, device=dev)
+            if cov:
+                shape = (b, n, w, w)
+                agents["covered_window"] = Binary(w, shape=shape, dtype=torch.bool, device=dev)
+        elif self.obs == "flat":
+            d = flat_size(self.world, cov)
+            agents["observation"] = Bounded(
+                0.0, 1.0, shape=(b, n, d), dtype=torch.float32, device=dev
             )
-            root["next_targets"] = Binary(g, shape=(b, g, g), dtype=torch.bool, device=dev)
-        if self.covered_once:
-            root["uncovered_targets"] = Binary(g, shape=(b, g, g), dtype=torch.bool, device=dev)
+        else:
+            fmap = {"dtype": torch.float32, "device": dev}
+            agents["local_map"] = Bounded(0.0, 1.0, shape=(b, n, g, g), **fmap)
+            if moving:
+                agents["local_map_history"] = Bounded(0.0, 1.0, shape=(b, n, h, g, g), **fmap)
+            if cov:
+                agents["covered_map"] = Bounded(0.0, 1.0, shape=(b, n, g, g), **fmap)
+        priv = {"targets": Binary(g, shape=(b, g, g), dtype=torch.bool, device=dev)}
+        if moving:
+            priv["next_targets"] = Binary(g, shape=(b, g, g), dtype=torch.bool, device=dev)
+        if cov:
+            priv["uncovered_targets"] = Binary(g, shape=(b, g, g), dtype=torch.bool, device=dev)
         self.observation_spec = Composite(
-            agents=Composite(agents, shape=(b, n), device=dev), **root, shape=(b,), device=dev
+            agents=Composite(agents, shape=(b, n), device=dev),
+            privileged=Composite(priv, shape=(b,), device=dev),
+            time=Unbounded(shape=(b, 1), dtype=torch.long, device=dev),
+            shape=(b,),
+            device=dev,
         )
         self.action_spec = Composite(
             agents=Composite(
@@ -174,32 +292,36 @@ class CoverageEnv(EnvBase):
 
     # ------------------------------------------------------------------ world state
     def _sample(self, n_envs: int) -> dict[str, torch.Tensor]:
-        """Fresh episodes for ``n_envs`` envs (on CPU, from the env generator)."""
+        """Fresh episodes for ``n_envs`` envs, drawn on the env's device from its generator."""
         w, gen = self.world, self._generator
-        scenes = sample_scenes(w, n_envs, self.n_robots, gen)
-        state = {"targets": scenes.targets, "robots": scenes.robots}
-        if w.moving:
-            from ..world.motion import sample_velocities, target_positions
+        with torch.device(self.device):  # the world's samplers create their tensors here
+            scenes = sample_scenes(w, n_envs, self.n_robots, gen)
+            state = {"targets": scenes.targets, "robots": scenes.robots}
+            if w.moving:
+                from ..world.motion import sample_velocities, target_positions
 
-            pos, valid = target_positions(scenes.targets)
-            vel = sample_velocities(w, n_envs, pos.shape[1], gen)
+                pos, valid = target_positions(scenes.targets)
+                vel = sample_velocities(w, n_envs, pos.shape[1], gen)
+        if w.moving:
             m = w.n_target_draws  # upper bound on the number of distinct target cells
             pad = m - pos.shape[1]
+            dev = self.device
             state["pos0"] = torch.nn.functional.pad(pos, (0, 0, 0, pad))
             state["vel"] = torch.nn.functional.pad(vel, (0, 0, 0, pad))
             state["valid"] = torch.nn.functional.pad(valid, (0, pad))
-            state["tau"] = torch.full((n_envs,), w.history - 1, dtype=torch.long)
-            state["covered"] = torch.zeros(n_envs, m, dtype=torch.bool)
+            state["tau"] = torch.full((n_envs,), w.history - 1, dtype=torch.long, device=dev)
+            state["covered"] = torch.zeros(n_envs, m, dtype=torch.bool, device=dev)
             hist = [
                 self._occupancy_at(state, torch.full_like(state["tau"], k))
                 for k in range(w.history)
             ]
             state["targets"] = hist[-1]
-            window = local_map_masks(w, scenes.robots)  # the robots stand still during warm-up
-            state["history"] = torch.stack([window & occ[:, None] for occ in hist], dim=2)
+            state["occ_hist"] = torch.stack(hist, dim=1)  # [B, H, G, G]
+            # the robots stand still during warm-up
+            state["pos_hist"] = scenes.robots[:, :, None].repeat(1, 1, w.history, 1)
         else:
             state["covered"] = torch.zeros_like(scenes.targets)
-        state["time"] = torch.zeros(n_envs, dtype=torch.long)
+        state["time"] = torch.zeros(n_envs, dtype=torch.long, device=self.device)
         return {k: v.to(self.device) for k, v in state.items()}
 
     def _positions_at(self, state: dict[str, torch.Tensor], tau: torch.Tensor) -> torch.Tensor:
@@ -234,28 +356,86 @@ class CoverageEnv(EnvBase):
             return targets, targets, pos_next
         return targets, target_occupancy(w.grid, pos_next, s["valid"] & ~s["covered"]), pos_next
 
+    def _covered_now(self) -> torch.Tensor:
+        """Cells holding a target at ``t`` that the team already covered: bool ``[B, G, G]``."""
+        s, w = self._state, self.world
+        if not w.moving:
+            return s["covered"] & s["targets"]
+        from ..world.motion import target_occupancy
+
+        pos = self._positions_at(s, s["tau"])
+        return target_occupancy(w.grid, pos, s["valid"] & s["covered"])
+
+    def _window_history(self) -> torch.Tensor:
+        """Each robot's last ``H`` observations in the frame of its current cell: bool
+        ``[B, N, H, W, W]`` (channel ``k``: targets of step ``t - H + 1 + k`` inside that step's
+        window)."""
+        s = self._state
+        b, n, h = self.num_envs, self.n_robots, self.world.history
+        w, half = self.window, self.half
+        crops = crop_windows(s["occ_hist"], s["robots"], half)  # [B, N, H, W, W]
+        d = (s["robots"][:, :, None] - s["pos_hist"]).clamp(-w, w)  # p_t - p_k, [B, N, H, 2]
+        masks = crop_windows(self._plus_canvas[None], (d + w + half).reshape(1, -1, 2), half)
+        return crops & masks.view(b, n, h, w, w)
+
     def _observe(self) -> TensorDict:
         """The observation of the current state (see the class docstring)."""
         s, w = self._state, self.world
         robots = s["robots"]
-        window = local_map_masks(w, robots)
         adj = adjacency(w, robots)
-        agents = {
-            "local_map": (window & s["targets"][:, None]).float(),
-            "position": robots.clone(),
+        agents: dict[str, torch.Tensor] = {
+            "position": robots.float(),
             "adjacency": adj,
             "graph_shift": graph_shift(adj, w.graph_shift),
         }
-        root = {"targets": s["targets"].clone(), "time": s["time"][:, None].clone()}
+        covered = self._covered_now() if self.covered_once else None
+        if self.obs == "map":
+            mask = local_map_masks(w, robots)
+            agents["local_map"] = (mask & s["targets"][:, None]).float()
+            if w.moving:
+                b, n, h = self.num_envs, self.n_robots, w.history
+                past = local_map_masks(w, s["pos_hist"].reshape(b, n * h, 2))
+                past = past.view(b, n, h, w.grid, w.grid) & s["occ_hist"][:, None]
+                agents["local_map_history"] = past.float()
+            if covered is not None:
+                agents["covered_map"] = (mask & covered[:, None]).float()
+        else:
+            chans = []
+            if w.moving:
+                hist = self._window_history()
+                window = hist[:, :, -1]  # the current frame's own window at t
+                chans.append(hist)
+            else:
+                window = local_windows(w, robots, s["targets"])
+                chans.append(window[:, :, None])
+            cov_win = local_windows(w, robots, covered) if covered is not None else None
+            if self.obs == "window":
+                agents["window"] = window
+                if w.moving:
+                    agents["window_history"] = hist
+                if cov_win is not None:
+                    agents["covered_window"] = cov_win
+            else:
+                if cov_win is not None:
+                    chans.append(cov_win[:, :, None])
+                flat = torch.cat(chans, dim=2).flatten(2).float()
+                pos = agents["position"] / max(w.grid - 1, 1)
+                agents["observation"] = torch.cat([flat, pos], dim=-1)
+        priv = {"targets": s["targets"].clone()}
         if w.moving:
-            agents["local_map_history"] = s["history"].float()
-            root["next_targets"] = self._next_targets()
+            priv["next_targets"] = self._next_targets()
         if self.covered_once:
-            root["uncovered_targets"] = self._scoring_targets()[1]
+            priv["uncovered_targets"] = self._scoring_targets()[1]
         b, n = self.num_envs, self.n_robots
-        td = TensorDict(root, batch_size=[b], device=self.device)
-        td["agents"] = TensorDict(agents, batch_size=[b, n], device=self.device)
-        return td
+        return TensorDict(
+            {
+                "agents": TensorDict(agents, batch_size=[b, n]),
+                PRIVILEGED: TensorDict(priv, batch_size=[b]),
+                "time": s["time"][:, None].clone(),
+            },
+            batch_size=[b],
+            device=self.device,
+        )
 
     def _done(self, td: TensorDict) -> TensorDict:
         truncated = (self._state["time"] >= self.max_steps)[:, None]
@@ -294,18 +474,12 @@ class CoverageEnv(EnvBase):
         targets, scoring, pos_next = self._scoring_targets()
         scenes = Scenes(targets=targets, robots=s["robots"], batch_size=[self.num_envs])
         boxes = chosen_footprints(w, scenes, actions)  # [B, N, 4], from p_t
+        seen = union_mask(boxes, w.grid)
         if self.reward_kind == "team":
-            seen = union_mask(boxes, w.grid)
             team = (seen & scoring).flatten(1).sum(1)
             reward = team[:, None].expand(-1, self.n_robots).float()
-        else:
-            seen = torch.zeros_like(targets)
-            gains = []
-            for i in range(self.n_robots):  # robot-index order: robot i gains what 0..i-1 left
-                m = box_mask(boxes[:, i], w.grid)
-                gains.append((m & scoring & ~seen).flatten(1).sum(1))
-                seen |= m
-            reward = torch.stack(gains, dim=1).float()
+        else:  # robot-index order: robot i gains what robots 0..i-1 left
+            reward = marginal_gains(boxes, scoring).float()
         if self.covered_once:
             if w.moving:
                 hit = seen.flatten(1).gather(1, pos_next[..., 0] * w.grid + pos_next[..., 1])
@@ -319,9 +493,8 @@ class CoverageEnv(EnvBase):
         s["time"] = s["time"] + 1
         if w.moving:
             s["tau"] = s["tau"] + 1
-            window = local_map_masks(w, s["robots"])
-            latest = window & targets[:, None]
-            s["history"] = torch.cat([s["history"][:, :, 1:], latest[:, :, None]], dim=2)
+            s["occ_hist"] = torch.cat([s["occ_hist"][:, 1:], targets[:, None]], dim=1)
+            s["pos_hist"] = torch.cat([s["pos_hist"][:, :, 1:], s["robots"][:, :, None]], dim=2)
         td = self._observe()
         td["agents", "reward"] = reward[..., None]
         return self._done(td)
@@ -339,6 +512,6 @@ class CoverageEnv(EnvBase):
     def __repr__(self) -> str:
         return (
             f"CoverageEnv(num_envs={self.num_envs}, n_robots={self.n_robots}, "
-            f"max_steps={self.max_steps}, reward={self.reward_kind!r}, "
+            f"max_steps={self.max_steps}, reward={self.reward_kind!r}, obs={self.obs!r}, "
             f"covered_once={self.covered_once}, world={self.world})"
         )

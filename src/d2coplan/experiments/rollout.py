@@ -76,10 +76,10 @@ def rollout_options(node: Any) -> RolloutOptions:
 
 def make_policies(cfg: Any, world, opts: RolloutOptions) -> tuple[dict[str, Any], list[str]]:
     """One :class:`PlannerPolicy` per planner name, and notes on the planners that were skipped."""
-    from ..envs import PlannerPolicy
+    from ..envs import NEXT_TARGETS_KEY, TARGETS_KEY, UNCOVERED_KEY, PlannerPolicy
     from ..planners import DecentralizedGreedy, Expert, RandomPlanner
 
-    key = "uncovered_targets" if opts.covered_once else "targets"
+    key = UNCOVERED_KEY if opts.covered_once else TARGETS_KEY
     policies, notes = {}, []
     for name in opts.planners:
         if name == "expert":
@@ -92,7 +92,7 @@ def make_policies(cfg: Any, world, opts: RolloutOptions) -> tuple[dict[str, Any]
             if not world.moving:
                 notes.append("oracle skipped: it needs moving targets (world.moving=true)")
                 continue
-            okey = "uncovered_targets" if opts.covered_once else "next_targets"
+            okey = UNCOVERED_KEY if opts.covered_once else NEXT_TARGETS_KEY
             policies[name] = PlannerPolicy(Expert(world), world, okey)
         elif name == "d2coplan":
             path = cfg.planner.get("checkpoint") if "planner" in cfg else None
@@ -140,8 +140,8 @@ def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
         per_step[name] = reward[..., 0] if opts.reward == "team" else reward.sum(-1)
         e = opts.episode
         episode[name] = {
-            "targets": r["next", "targets"][e],  # scored targets X_{t+1}  [T, G, G]
-            "robots": r["agents", "position"][e],  # [T, N, 2]
+            "targets": r["next", "privileged", "targets"][e],  # scored targets X_{t+1}  [T, G, G]
+            "robots": r["agents", "position"][e].long(),  # [T, N, 2] cells
             "actions": r["agents", "action"][e],  # [T, N]
         }
         log.info("%s: %.1f", name, float(per_step[name].sum(1).mean()))

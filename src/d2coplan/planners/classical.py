@@ -25,7 +25,8 @@ class Expert:
             greedy_assign(scenes.targets[i : i + self.chunk], fp[i : i + self.chunk])
             for i in range(0, max(1, scenes.batch_size[0]), self.chunk)
         ]
-        return torch.cat(out) if out else torch.zeros(0, scenes.n_robots, dtype=torch.long)
+        empty = torch.zeros(0, scenes.n_robots, dtype=torch.long, device=scenes.robots.device)
+        return torch.cat(out) if out else empty
 
     def __repr__(self) -> str:
         return "Expert()"
@@ -50,7 +51,7 @@ class DecentralizedGreedy:
         b, n = scenes.batch_size[0], scenes.n_robots
         fp = footprints(self.config, scenes)  # [B, N, A, 4]
         adj = adjacency(self.config, scenes.robots)
-        hood = adj | torch.eye(n, dtype=torch.bool)  # [B, N(ego), N]
+        hood = adj | torch.eye(n, dtype=torch.bool, device=adj.device)  # [B, N(ego), N]
         scene_of = torch.arange(b).repeat_interleave(n)  # sub-problem -> scene
         ego = torch.arange(n).repeat(b)
         hood = hood.reshape(b * n, n)
