@@ -64,8 +64,8 @@ class PlannerPolicy(TensorDictModuleBase):
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Write the planner's actions, long ``[..., N]``, into ``tensordict``."""
-        targets = tensordict.get(self.targets_key)
-        robots = tensordict.get(POSITION_KEY)
+        targets = tensordict[self.targets_key]
+        robots = tensordict[POSITION_KEY]
         lead, n, g = robots.shape[:-2], robots.shape[-2], targets.shape[-1]
         scenes = Scenes(
             targets=targets.reshape(-1, g, g).bool(),
@@ -125,14 +125,14 @@ class _AgentsView(TensorDictModuleBase):
         """Each robot's local view: bool ``[..., N, C, W, W]`` or ``[..., N, C, G, G]`` (map)."""
         if self.obs == "flat":
             parts = split_observation(
-                self.world, tensordict.get(("agents", "observation")), self.covered_once
+                self.world, tensordict[("agents", "observation")], self.covered_once
             )
             cur = parts["window_history"] if self.history else parts["window"][..., None, :, :]
             cov = parts.get("covered_window")
         else:
-            x = tensordict.get(self._view_keys[0]).bool()
+            x = tensordict[self._view_keys[0]].bool()
             cur = x if self.history else x[..., None, :, :]
-            cov = tensordict.get(self._view_keys[1]).bool() if self.mask_covered else None
+            cov = tensordict[self._view_keys[1]].bool() if self.mask_covered else None
         if self.mask_covered and cov is not None:
             cur = cur & ~cov[..., None, :, :]
         return cur
@@ -141,7 +141,7 @@ class _AgentsView(TensorDictModuleBase):
         """The targets the team's views hold together: bool ``[M, G, G]`` over flattened leading
         dims (the union of every robot's window placed on the grid; memory O(N G^2))."""
         view = self.view(tensordict)[..., 0, :, :]  # [..., N, W, W] or [..., N, G, G]
-        robots = tensordict.get(POSITION_KEY)
+        robots = tensordict[POSITION_KEY]
         _, view = _flatten_lead(view, 3)
         if self.obs == "map":
             return view.any(1)
@@ -181,7 +181,7 @@ class DecentralizedPolicy(_AgentsView):
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Write the planner's actions, long ``[..., N]``, into ``tensordict``."""
-        robots = tensordict.get(POSITION_KEY)
+        robots = tensordict[POSITION_KEY]
         lead, n = robots.shape[:-2], robots.shape[-2]
         known = self.known_targets(tensordict)
         scenes = Scenes(
@@ -212,7 +212,7 @@ class RandomPolicy(TensorDictModuleBase):
         """Write uniform actions in ``[0, A-1]``, long ``[..., N]``, on the tensordict's device."""
         from ..world import N_ACTIONS
 
-        robots = tensordict.get(POSITION_KEY)
+        robots = tensordict[POSITION_KEY]
         lead, n = robots.shape[:-2], robots.shape[-2]
         acts = torch.randint(0, N_ACTIONS, (lead.numel(), n), generator=self.generator)
         tensordict.set(ACTION_KEY, acts.to(robots.device).reshape(*lead, n))
@@ -267,10 +267,10 @@ class D2CoPlanPolicy(_AgentsView):
 
         self.model.eval()
         dev = next(self.model.parameters()).device
-        robots = tensordict.get(POSITION_KEY)
+        robots = tensordict[POSITION_KEY]
         lead, n = robots.shape[:-2], robots.shape[-2]
         _, view = _flatten_lead(self.view(tensordict), 4)  # [M, N, C, W, W] (or G, G)
-        _, shift = _flatten_lead(tensordict.get(GRAPH_SHIFT_KEY), 2)  # [M, N, N]
+        _, shift = _flatten_lead(tensordict[GRAPH_SHIFT_KEY], 2)  # [M, N, N]
         m = view.shape[0]
         edge_index, edge_weight = to_edge_index(shift.to(dev))
         node = view.reshape(m * n, *view.shape[2:]).to(dev).float()
