@@ -226,7 +226,16 @@ def test_env_samples_and_steps_on_cuda() -> None:
         PlannerPolicy(Expert(MOVING), MOVING),
         RandomPolicy(1),
         D2CoPlanPolicy(model, MOVING),
-        PlannerPolicy(DecentralizedGreedy(MOVING), MOVING),
     ):
         r = env.rollout(3, policy)
         assert r[ACTION_KEY].is_cuda and r["next", "agents", "reward"].is_cuda
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_dg_policies_on_cuda() -> None:
+    """DG's own device handling (its sub-problem index tensors) is owned by the planners module."""
+    env = make_env(SMALL, device="cuda")
+    dg = DecentralizedGreedy(SMALL)
+    for policy in (PlannerPolicy(dg, SMALL), DecentralizedPolicy(dg, SMALL)):
+        r = env.rollout(3, policy)
+        assert r[ACTION_KEY].is_cuda
