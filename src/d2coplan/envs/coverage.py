@@ -83,20 +83,19 @@ def marginal_gains(boxes: torch.Tensor, scoring: torch.Tensor) -> torch.Tensor:
 
     Robot i gains the scoring cells inside its box that no robot ``j < i`` covers, i.e. every
     scoring cell is credited to the lowest-index robot whose box holds it; the gains sum to the
-    team coverage. Works on the list of scoring cells (``[K, N]``), never on ``[B, N, G, G]``.
+    team coverage. Works on the list of scoring cells (``[K, N]`` bools from per-robot row and
+    column intervals), never on ``[B, N, G, G]``.
     """
     b, n = boxes.shape[:2]
     g = scoring.shape[-1]
+    ar = torch.arange(g, device=boxes.device)
+    rows = ((ar >= boxes[..., 0:1]) & (ar <= boxes[..., 1:2])).transpose(1, 2).contiguous()
+    cols = ((ar >= boxes[..., 2:3]) & (ar <= boxes[..., 3:4])).transpose(1, 2).contiguous()
     scene, cell = scoring.reshape(b, g * g).nonzero(as_tuple=True)  # [K]
-    r, c = (cell // g)[:, None], (cell % g)[:, None]
-    bx = boxes[scene]  # [K, N, 4]
-    inside = (r >= bx[..., 0]) & (r <= bx[..., 1]) & (c >= bx[..., 2]) & (c <= bx[..., 3])
-    idx = torch.arange(n, device=boxes.device).expand_as(inside)
-    first = torch.where(inside, idx, n).amin(1)  # lowest robot holding the cell; n: none
-    hit = first < n
-    gains = torch.zeros(b * n, dtype=torch.long, device=boxes.device)
-    gains.index_add_(0, scene[hit] * n + first[hit], torch.ones_like(first[hit]))
-    return gains.view(b, n)
+    inside = rows[scene, cell // g] & cols[scene, cell % g]  # [K, N]: robot n's box holds it
+    hit, first = inside.to(torch.uint8).max(1)  # the first maximal index: the lowest robot
+    owner = (scene * n + first)[hit.bool()]
+    return torch.bincount(owner, minlength=b * n).view(b, n)
 
 
 def flat_channels(world: WorldConfig, covered_once: bool) -> int:
