@@ -163,3 +163,37 @@ def train_from_cfg(cfg: Any, output_dir: Any) -> dict[str, Any]:
     return train_planner(
         p["world"], p["planner"], p["data"], p["train"], output_dir, p["seed"], p["device"]
     )
+
+
+def check_checkpoint(cfg: Config) -> None:
+    """Refuse a ``planner.checkpoint`` that does not exist (instead of ignoring it)."""
+    from .paths import resolve_path
+
+    ckpt = getattr(cfg.planner, "checkpoint", None)
+    if ckpt:
+        path = resolve_path(ckpt)
+        if path is None or not path.is_file():
+            raise FileNotFoundError(f"planner.checkpoint={ckpt} does not exist (resolved: {path})")
+
+
+FIRST_CONFIG = "config.first.yaml"
+
+
+def keep_first_config(output_dir: Any, resume: bool) -> Any:
+    """Keep a copy of the run's first ``.hydra/config.yaml`` (Hydra rewrites it on every start)."""
+    import shutil
+    from pathlib import Path
+
+    hydra_dir = Path(output_dir) / ".hydra"
+    first = hydra_dir / FIRST_CONFIG
+    if (hydra_dir / "config.yaml").is_file() and (not first.is_file() or not resume):
+        shutil.copyfile(hydra_dir / "config.yaml", first)
+    return first if first.is_file() else None
+
+
+def restore_first_config(output_dir: Any, first: Any) -> None:
+    """Put the run's original config back after a refused resume."""
+    import shutil
+    from pathlib import Path
+
+    shutil.copyfile(first, Path(output_dir) / ".hydra" / "config.yaml")

@@ -15,7 +15,13 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from .configs import config_dir, register_configs
-from .hydra_config import check_planner, load
+from .hydra_config import (
+    check_checkpoint,
+    check_planner,
+    keep_first_config,
+    load,
+    restore_first_config,
+)
 from .pipeline import METRICS_FILE, format_table, run_regime, train_planner, world_of
 
 register_configs()
@@ -29,12 +35,21 @@ def main(cfg: DictConfig) -> float:
     keep_freed_memory()  # reuse freed activation pages: ~1.6x faster CPU steps (benchmarks/train_step.py)
     run = load(cfg)
     check_planner(run, learned=True)
+    check_checkpoint(run)
     out = Path(HydraConfig.get().runtime.output_dir)
-    if run.mapper.name == "oracle":
-        world = world_of(run.world)
-        metrics = train_planner(world, run.planner, run.data, run.train, out, run.seed, run.device)
-    else:
-        metrics = run_regime(run, out)
+    first = keep_first_config(out, resume=run.train.resume)
+    try:
+        if run.mapper.name == "oracle":
+            world = world_of(run.world)
+            metrics = train_planner(
+                world, run.planner, run.data, run.train, out, run.seed, run.device
+            )
+        else:
+            metrics = run_regime(run, out)
+    except ValueError as err:
+        if run.train.resume and "cannot resume" in str(err) and first is not None:
+            restore_first_config(out, first)  # the refused run leaves the original config
+        raise
     print(format_table(metrics), flush=True)
     print(f"metrics: {out / METRICS_FILE}", flush=True)
     if metrics.get("val_loss") is None:

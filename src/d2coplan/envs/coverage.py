@@ -463,13 +463,33 @@ class CoverageEnv(EnvBase):
         if self._state is None:
             raise RuntimeError("CoverageEnv.step() called before reset()")
         s, w = self._state, self.world
-        actions = tensordict.get(("agents", "action")).to(self.device).long()
+        actions = tensordict.get(("agents", "action"), None)
+        if actions is None:
+            raise KeyError(
+                "CoverageEnv.step() needs ('agents', 'action'): long [num_envs, n_robots] in "
+                f"[0, {N_ACTIONS - 1}]; the tensordict has "
+                + ", ".join(
+                    sorted(
+                        "/".join(k) if isinstance(k, tuple) else k
+                        for k in tensordict.keys(True, True)
+                    )
+                )  # fmt: skip
+            )
+        if actions.is_floating_point() or actions.is_complex() or actions.dtype == torch.bool:
+            raise TypeError(
+                f"('agents', 'action') must hold integer actions in [0, {N_ACTIONS - 1}], got "
+                f"dtype {actions.dtype} (a float action such as 4.9 is not rounded silently)"
+            )
+        actions = actions.to(self.device).long()
         want = (self.num_envs, self.n_robots)
         if actions.numel() != want[0] * want[1]:
             raise ValueError(
                 f"('agents', 'action') must have shape {list(want)}, got {list(actions.shape)}"
             )
         actions = actions.reshape(want)  # e.g. a trailing singleton
+        if actions.numel() and (int(actions.min()) < 0 or int(actions.max()) >= N_ACTIONS):
+            bad = actions[(actions < 0) | (actions >= N_ACTIONS)][0].item()
+            raise ValueError(f"action {bad} is out of range; allowed: [0, {N_ACTIONS - 1}]")
         targets, scoring, pos_next = self._scoring_targets()
         scenes = Scenes(targets=targets, robots=s["robots"], batch_size=[self.num_envs])
         boxes = chosen_footprints(w, scenes, actions)  # [B, N, 4], from p_t
