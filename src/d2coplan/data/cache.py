@@ -27,6 +27,8 @@ import torch
 
 from ..io import atomic_save
 from ..progress import progress as progress_bar
+from ..seeds import SEED_STRIDE as SEED_STRIDE  # chunk c of a stream: seed * SEED_STRIDE + c
+from ..seeds import stream_seed
 
 log = logging.getLogger(__name__)
 
@@ -34,8 +36,6 @@ log = logging.getLogger(__name__)
 FORMAT_VERSION = 2
 
 
-#: chunk ``c`` is seeded by ``seed * SEED_STRIDE + salt + c``, which torch needs in 64 bits
-SEED_STRIDE = 1_000_003
 #: the seeds allowed: ``|seed| <= SEED_LIMIT`` keeps every chunk seed inside torch's range
 SEED_LIMIT = 2**40
 #: seconds the main thread waits for a chunk before it looks for a pending Ctrl-C again
@@ -176,13 +176,14 @@ def generate_chunks(
     desc: str,
     progress: bool = True,
     workers: int | None = None,
-    salt: int = 0,
+    purpose: str = "static_data",
     parts_dir: Path | None = None,
     parts_key: str = "",
 ) -> list[torch.Tensor]:
     """Run ``make(m, generator)`` on chunks of ``chunk`` items and concatenate its tensors.
 
-    Chunk ``c`` has its own generator seeded by ``(seed, salt, c)``, so the result does not depend on
+    Chunk ``c`` has its own generator, :func:`d2coplan.seeds.stream_seed` ``(purpose, seed, c)``
+    (a stream of its own per purpose), so the result does not depend on
     what ran before nor on ``workers`` (threads that run chunks side by side; torch releases the GIL,
     which keeps both cores busy through single-threaded kernels too).
 
@@ -194,7 +195,7 @@ def generate_chunks(
     check_int_arg("chunk", chunk, 1)
     workers = workers or min(2, os.cpu_count() or 1)
     sizes = [min(chunk, n_items - s) for s in range(0, n_items, chunk)]
-    seeds = [int(seed) * SEED_STRIDE + salt + c for c in range(len(sizes))]
+    seeds = [stream_seed(purpose, seed, c) for c in range(len(sizes))]
     done: dict[int, Sequence[torch.Tensor]] = {}
     if parts_dir is not None:
         done.update(_load_parts(parts_dir, parts_key, sizes))

@@ -120,7 +120,7 @@ def generate_moving(
         make,
         "labelling episodes",
         progress,
-        salt=7_919,
+        purpose="moving_data",
         parts_dir=None if parts_dir is None else Path(parts_dir),
         parts_key=moving_cache_key(config, n_scenes, n_robots, seed, chunk) if parts_dir else "",
     )
