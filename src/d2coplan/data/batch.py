@@ -5,7 +5,8 @@ from __future__ import annotations
 import torch
 from torch_geometric.data import Batch
 
-from ..world import Scenes, WorldConfig, shift_operator, to_edge_index
+from ..world import Scenes, WorldConfig, shift_operator, sparse_shift_operator, to_edge_index
+from ..world.neighbors import SPARSE_MIN_ROBOTS
 from ..world.windows import local_windows
 
 
@@ -15,6 +16,7 @@ def graph_batch(
     x: torch.Tensor | None = None,
     y: torch.Tensor | None = None,
     local_window: torch.Tensor | None = None,
+    sparse: bool | None = None,
 ) -> Batch:
     """PyG ``Batch`` from robots ``[B, N, 2]`` and node inputs: full maps ``x [B, N, C, G, G]`` and/or
     egocentric windows ``local_window [B, N, C, W, W]``.
@@ -22,13 +24,20 @@ def graph_batch(
     Holds ``x [B*N, C, G, G]`` and/or ``local_window [B*N, C, W, W]``, ``pos [B*N, 2]`` (float
     cells), ``edge_index``/``edge_weight`` (the graph shift operator), ``y [B*N]`` when given,
     ``batch`` and ``ptr``; built without per-scene ``Data`` objects since every scene has the same
-    team size.
+    team size. The shift operator comes from the dense path (``N x N`` adjacency, ``eigvalsh``)
+    or, with ``sparse`` (default: when ``N > SPARSE_MIN_ROBOTS``), from the cell-list edge list
+    and Lanczos (:func:`~d2coplan.world.sparse_shift_operator`): the same edges and weights.
     """
     b, n = robots.shape[:2]
     if x is None and local_window is None:
         raise ValueError("graph_batch needs node inputs: x (full maps) or local_window")
     ref = x if x is not None else local_window
-    edge_index, edge_weight = to_edge_index(shift_operator(config, robots))
+    if sparse is None:
+        sparse = n > SPARSE_MIN_ROBOTS
+    if sparse:
+        edge_index, edge_weight = sparse_shift_operator(config, robots, method="cells")
+    else:
+        edge_index, edge_weight = to_edge_index(shift_operator(config, robots))
     fields = {
         "pos": robots.reshape(b * n, 2).float().to(ref.device),
         "edge_index": edge_index.to(ref.device),

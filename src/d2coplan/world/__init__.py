@@ -16,7 +16,15 @@ from .geometry import (
     next_cells,
     union_mask,
 )
-from .graph import adjacency, graph_shift, shift_operator, to_edge_index
+from .graph import (
+    adjacency,
+    graph_shift,
+    lambda_max,
+    shift_operator,
+    sparse_graph_shift,
+    sparse_shift_operator,
+    to_edge_index,
+)
 from .motion import (
     Episodes,
     move_targets,
@@ -27,6 +35,13 @@ from .motion import (
     target_counts,
     target_occupancy,
     target_positions,
+)
+from .neighbors import (
+    SPARSE_MIN_ROBOTS,
+    cell_list_pairs,
+    neighbor_edges,
+    padded_neighbors,
+    scene_offsets,
 )
 from .scenes import (
     Scenes,
@@ -51,8 +66,16 @@ __all__ = [
     "ACTION_DIRECTIONS",
     "ACTION_NAMES",
     "N_ACTIONS",
+    "SPARSE_MIN_ROBOTS",
     "Scenes",
     "WorldConfig",
+    "cell_list_pairs",
+    "lambda_max",
+    "neighbor_edges",
+    "padded_neighbors",
+    "scene_offsets",
+    "sparse_graph_shift",
+    "sparse_shift_operator",
     "adjacency",
     "box_mask",
     "check_actions",

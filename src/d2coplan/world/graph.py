@@ -1,4 +1,10 @@
-"""The communication graph: adjacency, graph shift operator and PyG edge lists (pure torch)."""
+"""The communication graph: adjacency, graph shift operator and PyG edge lists (pure torch).
+
+Two paths give the same operator: the dense one (``adjacency`` -> ``graph_shift`` ->
+``to_edge_index``, O(N^2) memory and a dense ``eigvalsh``, the reference) and the sparse one
+(:func:`sparse_shift_operator`: cell-list edges, ``lambda_max`` by Lanczos on the edge list, or the
+locally computable D^-1/2 A D^-1/2), which never builds ``N x N``.
+"""
 
 from __future__ import annotations
 
@@ -55,3 +61,103 @@ def to_edge_index(shift: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     n = shift.shape[-1]
     edge_index = torch.stack([b * n + j, b * n + i])
     return edge_index, shift[b, i, j]
+
+
+def _spmv(edge_index: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """``(A x)_i = sum over edges j -> i of x_j`` for a binary edge list: ``x [n, k] -> [n, k]``."""
+    return torch.zeros_like(x).index_add_(0, edge_index[1], x[edge_index[0]])
+
+
+def lambda_max(
+    edge_index: torch.Tensor,
+    n_scenes: int,
+    n_robots: int,
+    tol: float = 1e-12,
+    krylov: int = 48,
+    max_restarts: int = 50,
+) -> torch.Tensor:
+    """Largest eigenvalue of each scene's symmetric binary adjacency, from its edge list: float64 ``[B]``.
+
+    ``edge_index [2, E]`` with node ids ``b * N + i`` and both directions of every edge. Lanczos
+    with full reorthogonalisation, all scenes at once, started from the all-ones vector (which meets
+    the Perron vector of every connected component, so disconnected graphs are fine) and restarted
+    from the top Ritz vector until every scene's residual ``|A y - theta y| <= tol * max(theta, 1)``;
+    theta is then within that residual of an eigenvalue. Scenes without edges give 0.
+    """
+    b, n = n_scenes, n_robots
+    dev = edge_index.device
+    lam = torch.zeros(b, dtype=torch.float64, device=dev)
+    if b == 0 or n == 0 or edge_index.shape[1] == 0:
+        return lam
+    m = max(1, min(krylov, n))
+    y = torch.ones(b, n, dtype=torch.float64, device=dev)
+    todo = torch.ones(b, dtype=torch.bool, device=dev)
+    for _ in range(max_restarts):
+        y = y / y.norm(dim=1, keepdim=True).clamp_min(1e-300)
+        q = torch.zeros(m + 1, b, n, dtype=torch.float64, device=dev)
+        alpha = torch.zeros(b, m, dtype=torch.float64, device=dev)
+        beta = torch.zeros(b, m, dtype=torch.float64, device=dev)
+        q[0] = y
+        for k in range(m):
+            w = _spmv(edge_index, q[k].reshape(b * n, 1)).view(b, n)
+            alpha[:, k] = (w * q[k]).sum(1)
+            # full reorthogonalisation against every basis vector so far (twice is enough)
+            for _ in range(2):
+                coef = torch.einsum("kbn,bn->kb", q[: k + 1], w)
+                w = w - torch.einsum("kb,kbn->bn", coef, q[: k + 1])
+            bk = w.norm(dim=1)
+            # an invariant subspace (breakdown): the Ritz values are exact; stop extending
+            live = bk > 1e-10 * alpha[:, : k + 1].abs().amax(1).clamp_min(1.0)
+            beta[:, k] = torch.where(live, bk, torch.zeros_like(bk))
+            q[k + 1] = torch.where(live[:, None], w / bk.clamp_min(1e-300)[:, None], 0.0)
+        t = torch.diag_embed(alpha) + torch.diag_embed(beta[:, :-1], 1)
+        t = t + torch.diag_embed(beta[:, :-1], -1)
+        theta, s = torch.linalg.eigh(t)  # ascending
+        top, vec = theta[:, -1], s[:, :, -1]  # [B], [B, m]
+        ritz = torch.einsum("bm,mbn->bn", vec, q[:m])
+        res = (_spmv(edge_index, ritz.reshape(b * n, 1)).view(b, n) - top[:, None] * ritz).norm(
+            dim=1
+        )
+        lam = torch.where(todo, top, lam)
+        todo = todo & (res > tol * top.abs().clamp_min(1.0))
+        if not bool(todo.any()):
+            return lam.clamp_min(0.0)
+        y = ritz.abs() + 1e-3 * ritz.abs().amax(1, keepdim=True)  # stay positive on every component
+    raise RuntimeError(f"lambda_max: Lanczos did not reach tol={tol} in {max_restarts} restarts")
+
+
+def sparse_graph_shift(
+    edge_index: torch.Tensor, n_scenes: int, n_robots: int, kind: str = "spectral"
+) -> torch.Tensor:
+    """Weights of the normalised shift operator on a binary edge list: float ``[E]``.
+
+    The same values as :func:`graph_shift` at the same edges: ``spectral`` divides by each scene's
+    :func:`lambda_max` (Lanczos, no dense ``eigvalsh``), ``symmetric`` is ``1 / sqrt(d_i d_j)``.
+    """
+    src, dst = edge_index[0], edge_index[1]
+    if kind == "spectral":
+        lam = lambda_max(edge_index, n_scenes, n_robots)
+        lam = torch.where(lam > 1e-9, lam, torch.ones_like(lam))
+        w = 1.0 / lam[dst // max(n_robots, 1)]
+    elif kind == "symmetric":
+        deg = torch.bincount(dst, minlength=n_scenes * n_robots).to(torch.float64)
+        w = (deg[src] * deg[dst]).rsqrt()
+    else:
+        raise ValueError(f"graph_shift={kind!r} is unknown; allowed: ('spectral', 'symmetric')")
+    return w.float()
+
+
+def sparse_shift_operator(
+    config: WorldConfig, robots: Scenes | torch.Tensor, method: str = "auto"
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Shift operator as PyG ``edge_index [2, E]``, ``edge_weight [E]`` without ``N x N`` at large N.
+
+    Robots ``[B, N, 2]``; equals ``to_edge_index(shift_operator(config, robots))`` (same edges, same
+    order, weights up to float rounding). ``method`` is :func:`~d2coplan.world.neighbors.neighbor_edges`'s.
+    """
+    from .neighbors import neighbor_edges
+
+    r = robots.robots if isinstance(robots, Scenes) else robots
+    b, n = r.shape[:2]
+    edge_index = neighbor_edges(config, r, method)
+    return edge_index, sparse_graph_shift(edge_index, b, n, config.graph_shift)
