@@ -158,9 +158,13 @@ def _cover_window(
     wr: int,
     wc: int,
     offsets: torch.Tensor,
+    box_only: bool = False,
 ) -> torch.Tensor:
     """Clear the picked boxes ``[K, 4]`` from ``uncovered`` (flat ``[P*G*G]``, in place) and return
-    how many of the newly covered targets fall in each candidate box ``cands [K, M, 4]``: ``[K, M]``."""
+    how many of the newly covered targets fall in each candidate box ``cands [K, M, 4]``: ``[K, M]``.
+
+    ``box_only`` writes back only the boxes' cells (picks of one problem in one round have disjoint
+    boxes but may have overlapping windows); otherwise the whole window is written (faster)."""
     k = slot.numel()
     r0, r1, c0, c1 = picked.unbind(-1)
     a0, b0 = r0.clamp(max=g - wr), c0.clamp(max=g - wc)  # window anchor inside the grid
@@ -173,7 +177,11 @@ def _cover_window(
     inbox = inbox.view(k, wr * wc)
     win = uncovered[flat_idx]
     newly = win & inbox
-    uncovered[flat_idx] = win & ~inbox
+    if box_only:
+        # clear only the picked boxes' own cells: windows of simultaneous picks may overlap
+        uncovered[flat_idx[newly]] = False
+    else:
+        uncovered[flat_idx] = win & ~inbox
     # newly covered targets inside each candidate's intersection with the pick
     local = summed_area(newly.view(k, wr, wc))
     ir0 = torch.maximum(cands[..., 0], r0[:, None]) - a0[:, None]
@@ -189,3 +197,101 @@ def _cover_window(
         ic1.clamp_(0, wc - 1),
     )
     return sums * hit
+
+
+def interaction_pairs(boxes: torch.Tensor) -> torch.Tensor:
+    """Robots whose candidate boxes can intersect, by cell list: long ``[2, E]`` (no self-pairs).
+
+    ``boxes [P, N, A, 4]``; node ids ``p * N + i``. Two robots interact when the bounding boxes of
+    their candidates intersect (a superset of any two candidates intersecting).
+    """
+    from ..world.neighbors import cell_list_pairs
+
+    p, n = boxes.shape[:2]
+    lo = boxes[..., [0, 2]].amin(2)  # [P, N, 2] rows, cols
+    hi = boxes[..., [1, 3]].amax(2)
+    centre2 = lo + hi  # doubled centres: integers
+    ext = int((hi - lo).amax()) if boxes.numel() else 0
+    # |centre2_i - centre2_j| <= ext_i + ext_j <= 2 ext per axis, so Euclidean <= 2 ext sqrt(2)
+    pairs = cell_list_pairs(centre2, 2.0 * ext * 2.0**0.5 + 1e-9)
+    lo, hi = lo.reshape(p * n, 2), hi.reshape(p * n, 2)
+    s, t = pairs
+    hit = ((lo[s] <= hi[t]) & (lo[t] <= hi[s])).all(1)
+    return pairs[:, hit]
+
+
+def greedy_assign_rounds(
+    targets: torch.Tensor, boxes: torch.Tensor, pairs: torch.Tensor | None = None
+) -> torch.Tensor:
+    """The same assignment as :func:`greedy_assign` (every robot active), many picks per round.
+
+    A candidate whose key (value, then lowest robot, then lowest action) beats every candidate of
+    every robot it interacts with (:func:`interaction_pairs`) is picked by the sequential greedy
+    before any of those, at its current value, and picking it first changes nothing else; so each
+    round assigns all such candidates at once (at least the global best). Rounds grow with the
+    longest chain of interacting robots, not with N: far fewer steps than N on big sparse worlds.
+
+    Args:
+        targets: bool ``[P, G, G]``; boxes: long ``[P, N, A, 4]`` inclusive candidate boxes.
+        pairs: interaction edges ``[2, E]`` (node ids ``p * N + i``); computed when not given.
+
+    Returns:
+        long ``[P, N]``: each robot's action.
+    """
+    p, n, a = boxes.shape[:3]
+    g = targets.shape[-1]
+    dev = boxes.device
+    pn = p * n
+    actions = torch.zeros(pn, dtype=torch.long, device=dev)
+    if pn == 0:
+        return actions.view(p, n)
+    if pairs is None:
+        pairs = interaction_pairs(boxes)
+    from ..world.neighbors import padded_neighbors
+
+    table = padded_neighbors(pairs, pn, include_self=False)  # [PN, M] interaction neighbours
+    m = table.shape[1]
+    pad = table < 0
+    cand_idx = (table.clamp(min=0)[..., None] * a + torch.arange(a, device=dev)).view(pn, m * a)
+    cand_idx = cand_idx.masked_fill(pad.repeat_interleave(a, 1), pn * a)  # dummy slot at the end
+    flat_boxes = boxes.reshape(pn * a, 4)
+    values = initial_values(targets, boxes).reshape(pn * a)
+    values = torch.cat([values, values.new_zeros(1)])  # + the dummy slot padding writes into
+    # tie-break keys: larger value first, then lower robot index, then lower action index
+    order = (n * a - 1) - torch.arange(n * a, device=dev).repeat(p)  # [PN*A]
+    uncovered = targets.reshape(p * g * g).clone()
+    shapes = _window_shapes(boxes)
+    offsets = [
+        (torch.arange(wr, device=dev)[:, None] * g + torch.arange(wc, device=dev)).reshape(-1)
+        for wr, wc in shapes
+    ]
+    open_ = torch.ones(pn, dtype=torch.bool, device=dev)
+    src, dst = pairs
+    for _ in range(pn):
+        key = values[: pn * a].long() * (n * a) + order
+        key = key.view(pn, a).masked_fill(~open_[:, None], -1)
+        best_key, best_a = key.max(1)
+        if int(best_key.max()) < n * a:  # every open robot's best value is 0: all keep action 0
+            break
+        rival = torch.full((pn,), -1, dtype=torch.long, device=dev)
+        rival.scatter_reduce_(0, dst, best_key[src], reduce="amax")
+        pick = (best_key > rival) & open_
+        k = pick.nonzero().squeeze(1)
+        actions[k] = best_a[k]
+        open_[k] = False
+        nz = k[best_key[k] >= n * a]  # picks that cover something
+        if nz.numel() == 0:
+            continue
+        picked = flat_boxes[nz * a + best_a[nz]]  # [K, 4]
+        cands = torch.cat([flat_boxes, flat_boxes[:1]])[cand_idx[nz]]  # [K, M*A, 4]
+        dec = torch.zeros(nz.numel(), m * a, device=dev)
+        tall = (picked[:, 1] - picked[:, 0]) >= (picked[:, 3] - picked[:, 2])
+        slot = nz // n
+        for sel, (wr, wc), off in zip((tall, ~tall), shapes, offsets, strict=True):
+            rows = sel.nonzero().squeeze(1)
+            if rows.numel():
+                dec[rows] = _cover_window(
+                    uncovered, slot[rows], picked[rows], cands[rows], g, wr, wc, off, box_only=True
+                )
+        values.index_add_(0, cand_idx[nz].reshape(-1), -dec.reshape(-1))
+    return actions.view(p, n)
