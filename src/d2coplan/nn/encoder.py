@@ -9,6 +9,7 @@ dense computation (same dropout masks, same gradients), only cheaper.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 
 import torch
@@ -41,6 +42,70 @@ def window_maps(windows: torch.Tensor, pos: torch.Tensor, grid: int) -> torch.Te
         2, idx.reshape(n, 1, w * w).expand(n, c, w * w), windows.reshape(n, c, -1)
     )
     return canvas.view(n, c, gp, gp)[:, :, half : half + grid, half : half + grid]
+
+
+GIB = float(1 << 30)
+
+
+class TooLargeError(MemoryError):
+    """A configuration whose estimated memory exceeds the limit, raised before allocating it."""
+
+
+def memory_limit_bytes() -> int:
+    """Bytes one forward pass may plan for: ``$D2COPLAN_MEMORY_LIMIT_GIB``, else half the RAM."""
+    env = os.environ.get("D2COPLAN_MEMORY_LIMIT_GIB")
+    if env:
+        return int(float(env) * GIB)
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") // 2
+    except (ValueError, OSError, AttributeError):  # not POSIX: assume 16 GiB of RAM
+        return 8 << 30
+
+
+def full_map_bytes(
+    n: int,
+    in_channels: int,
+    grid: int,
+    half: int,
+    channels: Sequence[int],
+    kernel_size: int = 3,
+    sparse_first_conv: bool = True,
+    element_size: int = 4,
+) -> int:
+    """Estimated peak bytes of :class:`FullMapEncoder`'s forward pass on ``n`` windows (O(n G^2)).
+
+    The full maps written from the windows (padded by ``half``) stay alive for the whole pass; on
+    top of them the largest block: block 0 holds a contiguous copy of the maps and, densely, its
+    conv output, pooled map and ReLU (with ``sparse_first_conv``: the copy, then the pooled bias
+    canvas and its ReLU); block i > 0 its input, conv output, pooled map and ReLU. Within about
+    15 % of the measured peak RSS growth (it errs low); training keeps about as much again for the backward.
+    """
+    chans = [int(c) for c in channels]
+    k = int(kernel_size)
+    maps = n * in_channels * (grid + 2 * half) ** 2
+    copy = n * in_channels * grid * grid
+    q = grid - k + 1
+    p = q // 2
+    if sparse_first_conv:
+        blocks = [max(copy, 2 * n * chans[0] * p * p)]
+    else:
+        blocks = [copy + n * chans[0] * q * q + 2 * n * chans[0] * p * p]
+    for c_in, c_out in zip(chans[:-1], chans[1:], strict=True):
+        q = p - k + 1
+        blocks.append(n * c_in * p * p + n * c_out * q * q + 2 * n * c_out * (q // 2) ** 2)
+        p = q // 2
+    return int((maps + max(blocks)) * element_size)
+
+
+def check_fits(nbytes: int, what: str, alternative: str, limit: int | None = None) -> None:
+    """Raise :class:`TooLargeError` naming the estimate in GiB and ``alternative`` when
+    ``nbytes`` exceeds ``limit`` (default :func:`memory_limit_bytes`); call it before allocating."""
+    limit = memory_limit_bytes() if limit is None else int(limit)
+    if nbytes > limit:
+        raise TooLargeError(
+            f"{what} needs about {nbytes / GIB:.2f} GiB, over the limit of {limit / GIB:.2f} GiB "
+            f"(set D2COPLAN_MEMORY_LIMIT_GIB to change it); {alternative}"
+        )
 
 
 def conv_pool_sizes(grid: int, n_blocks: int, kernel_size: int) -> list[int]:
@@ -236,4 +301,22 @@ class FullMapEncoder(MapEncoder):
         """Encode windows ``[n, C, W, W]`` at cells ``pos [n, 2]`` as full maps: ``[n, F]``."""
         if pos is None:
             raise ValueError("FullMapEncoder needs pos [n, 2] (robot cells) to place its windows")
+        n, c = windows.shape[0], windows.shape[1]
+        need = full_map_bytes(
+            n,
+            c,
+            self.grid,
+            half=windows.shape[-1] // 2,
+            channels=self.channels,
+            kernel_size=self.kernel_size,
+            sparse_first_conv=self._n_pool is not None,
+            element_size=windows.element_size(),
+        )
+        check_fits(
+            need,
+            f"the full-map encoder on {n} maps of {self.grid} x {self.grid} (O(n G^2))",
+            "use the crop encoder (planner.encoder.kind=crop, CropMapEncoder), which encodes the "
+            f"{windows.shape[-1]} x {windows.shape[-1]} windows directly (about "
+            f"{windows.numel() * windows.element_size() / GIB:.3f} GiB of inputs)",
+        )
         return super().forward(window_maps(windows, pos, self.grid), pos)
