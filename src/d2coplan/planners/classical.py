@@ -97,15 +97,12 @@ class DecentralizedGreedy:
         half = int(self.config.comm_range) + window_half(self.config)
         robots = scenes.robots.reshape(bn, 2)
         windowed = 2 * half + 1 < g  # else the window would cover the grid: use the grid itself
-        if windowed:
-            w = 2 * half + 1
-            local = crop_windows(scenes.targets, scenes.robots, half).view(bn, w, w)
         for s in range(0, bn, self.chunk):
             e = min(s + self.chunk, bn)
             mem = members[s:e]
             if windowed:
                 origin = robots[s:e] - half  # window cell [0, 0] on the grid
-                maps = local[s:e]
+                maps = self._windows(scenes, s, e, half)
             else:
                 origin = torch.zeros(e - s, 2, dtype=torch.long)
                 maps = scenes.targets[ids[s:e] // n]
@@ -119,6 +116,22 @@ class DecentralizedGreedy:
             )
             out[s:e] = acts.gather(1, ego[s:e, None]).squeeze(1)
         return out.view(b, n)
+
+    @staticmethod
+    def _windows(scenes: Scenes, s: int, e: int, half: int) -> torch.Tensor:
+        """Egocentric target windows of flat sub-problems ``[s, e)``: bool ``[e - s, 2h+1, 2h+1]``.
+
+        Crops only the scenes the chunk touches (only the chunk's robots when it lies in one scene),
+        so memory stays ``chunk x window`` however large the team.
+        """
+        n = scenes.n_robots
+        sb, eb = s // n, (e - 1) // n
+        w = 2 * half + 1
+        if sb == eb:
+            r = scenes.robots[sb : sb + 1, s - sb * n : e - sb * n]
+            return crop_windows(scenes.targets[sb : sb + 1], r, half).view(e - s, w, w)
+        crops = crop_windows(scenes.targets[sb : eb + 1], scenes.robots[sb : eb + 1], half)
+        return crops.view(-1, w, w)[s - sb * n : e - sb * n]
 
     def _dense(self, scenes: Scenes) -> torch.Tensor:
         """The original path: ``[N, N]`` adjacency, N sub-problems of N robots on the full grid."""
