@@ -214,3 +214,48 @@ def test_graph_batch_large_n_never_builds_dense(monkeypatch: pytest.MonkeyPatch)
     assert torch.equal(got.edge_index, want.edge_index)
     with pytest.raises(AssertionError, match="dense"):
         graph_batch(cfg, s.robots[:, :200], local_window=torch.zeros(1, 200, 1, 53, 53))
+
+
+def test_lambda_max_with_near_equal_components_and_large_components() -> None:
+    # a scene whose two largest components have nearly equal top eigenvalues: one Lanczos over
+    # the whole scene stalled here (residual test on a mixed eigenvector)
+    cfg = WorldConfig(grid=1000)
+    s = sample_scenes(cfg, 1, 2000, torch.Generator().manual_seed(3000))
+    want = torch.linalg.eigvalsh(adjacency(cfg, s).double())[..., -1]
+    got = lambda_max(cell_list_pairs(s.robots, 20.0), 1, 2000)
+    assert torch.allclose(got, want, rtol=1e-10, atol=0)
+    # components larger than dense_max go through Lanczos: a giant component, and dense_max=4
+    # sends medium ones there too
+    for grid, n, dmax in ((100, 600, 64), (300, 300, 4)):
+        cfg = WorldConfig(grid=grid)
+        s = sample_scenes(cfg, 2, n, torch.Generator().manual_seed(grid))
+        want = torch.linalg.eigvalsh(adjacency(cfg, s).double())[..., -1]
+        got = lambda_max(cell_list_pairs(s.robots, 20.0), 2, n, dense_max=dmax)
+        assert torch.allclose(got, want, rtol=1e-10, atol=0)
+
+
+def _components_ref(adj: torch.Tensor) -> list[int]:
+    """Smallest node id of each node's component, by breadth-first search."""
+    n = adj.shape[0]
+    label = [-1] * n
+    for s in range(n):
+        if label[s] < 0:
+            label[s], todo = s, [s]
+            while todo:
+                u = todo.pop()
+                for v in adj[u].nonzero().squeeze(1).tolist():
+                    if label[v] < 0:
+                        label[v] = s
+                        todo.append(v)
+    return label
+
+
+def test_connected_components_match_bfs() -> None:
+    from d2coplan.world.graph import connected_components
+
+    cfg = WorldConfig(grid=200)
+    s = sample_scenes(cfg, 1, 150, torch.Generator().manual_seed(8))
+    adj = adjacency(cfg, s)
+    got = connected_components(_dense_edges(adj), 150)
+    assert got.tolist() == _components_ref(adj[0])
+    assert 1 < len(set(got.tolist())) < 150  # several components, not all singletons

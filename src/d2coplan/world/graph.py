@@ -68,41 +68,46 @@ def _spmv(edge_index: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     return torch.zeros_like(x).index_add_(0, edge_index[1], x[edge_index[0]])
 
 
-def lambda_max(
-    edge_index: torch.Tensor,
-    n_scenes: int,
-    n_robots: int,
-    tol: float = 1e-12,
-    krylov: int = 48,
-    max_restarts: int = 50,
-) -> torch.Tensor:
-    """Largest eigenvalue of each scene's symmetric binary adjacency, from its edge list: float64 ``[B]``.
+def connected_components(edge_index: torch.Tensor, n_nodes: int) -> torch.Tensor:
+    """Each node's component, labelled by its smallest node id: long ``[n_nodes]``.
 
-    ``edge_index [2, E]`` with node ids ``b * N + i`` and both directions of every edge. Lanczos
-    with full reorthogonalisation, all scenes at once, started from the all-ones vector (which meets
-    the Perron vector of every connected component, so disconnected graphs are fine) and restarted
-    from the top Ritz vector until every scene's residual ``|A y - theta y| <= tol * max(theta, 1)``;
-    theta is then within that residual of an eigenvalue. Scenes without edges give 0.
+    Min-label propagation over a symmetric edge list ``[2, E]`` with pointer jumping.
     """
-    b, n = n_scenes, n_robots
-    dev = edge_index.device
-    lam = torch.zeros(b, dtype=torch.float64, device=dev)
-    if b == 0 or n == 0 or edge_index.shape[1] == 0:
-        return lam
-    m = max(1, min(krylov, n))
-    y = torch.ones(b, n, dtype=torch.float64, device=dev)
-    todo = torch.ones(b, dtype=torch.bool, device=dev)
+    labels = torch.arange(n_nodes, device=edge_index.device)
+    src, dst = edge_index[0], edge_index[1]
+    while True:
+        new = labels.scatter_reduce(0, dst, labels[src], reduce="amin")
+        new = new[new]  # jump: a label's own label is in the same component and not larger
+        if torch.equal(new, labels):
+            return labels
+        labels = new
+
+
+def _lanczos_top(
+    edge_index: torch.Tensor, start: torch.Tensor, tol: float, krylov: int, max_restarts: int
+) -> torch.Tensor:
+    """Largest eigenvalue of each group's block of a symmetric binary matrix: float64 ``[C]``.
+
+    ``start [C, S]`` is nonnegative (zero on padding); edges index the flat ``C * S`` nodes and
+    stay inside their group. Lanczos with full reorthogonalisation, restarted from the top Ritz
+    vector until every group's residual ``|A y - theta y| <= tol * max(theta, 1)``.
+    """
+    c, sz = start.shape
+    dev = start.device
+    m = max(1, min(krylov, sz))
+    y = start.to(torch.float64)
+    lam = torch.zeros(c, dtype=torch.float64, device=dev)
+    todo = torch.ones(c, dtype=torch.bool, device=dev)
     for _ in range(max_restarts):
         y = y / y.norm(dim=1, keepdim=True).clamp_min(1e-300)
-        q = torch.zeros(m + 1, b, n, dtype=torch.float64, device=dev)
-        alpha = torch.zeros(b, m, dtype=torch.float64, device=dev)
-        beta = torch.zeros(b, m, dtype=torch.float64, device=dev)
+        q = torch.zeros(m + 1, c, sz, dtype=torch.float64, device=dev)
+        alpha = torch.zeros(c, m, dtype=torch.float64, device=dev)
+        beta = torch.zeros(c, m, dtype=torch.float64, device=dev)
         q[0] = y
         for k in range(m):
-            w = _spmv(edge_index, q[k].reshape(b * n, 1)).view(b, n)
+            w = _spmv(edge_index, q[k].reshape(c * sz, 1)).view(c, sz)
             alpha[:, k] = (w * q[k]).sum(1)
-            # full reorthogonalisation against every basis vector so far (twice is enough)
-            for _ in range(2):
+            for _ in range(2):  # full reorthogonalisation, twice is enough
                 coef = torch.einsum("kbn,bn->kb", q[: k + 1], w)
                 w = w - torch.einsum("kb,kbn->bn", coef, q[: k + 1])
             bk = w.norm(dim=1)
@@ -111,19 +116,77 @@ def lambda_max(
             beta[:, k] = torch.where(live, bk, torch.zeros_like(bk))
             q[k + 1] = torch.where(live[:, None], w / bk.clamp_min(1e-300)[:, None], 0.0)
         t = torch.diag_embed(alpha) + torch.diag_embed(beta[:, :-1], 1)
-        t = t + torch.diag_embed(beta[:, :-1], -1)
-        theta, s = torch.linalg.eigh(t)  # ascending
-        top, vec = theta[:, -1], s[:, :, -1]  # [B], [B, m]
+        theta, vecs = torch.linalg.eigh(t + torch.diag_embed(beta[:, :-1], -1))
+        top, vec = theta[:, -1], vecs[:, :, -1]
         ritz = torch.einsum("bm,mbn->bn", vec, q[:m])
-        res = (_spmv(edge_index, ritz.reshape(b * n, 1)).view(b, n) - top[:, None] * ritz).norm(
-            dim=1
-        )
+        res = _spmv(edge_index, ritz.reshape(c * sz, 1)).view(c, sz) - top[:, None] * ritz
         lam = torch.where(todo, top, lam)
-        todo = todo & (res > tol * top.abs().clamp_min(1.0))
+        todo = todo & (res.norm(dim=1) > tol * top.abs().clamp_min(1.0))
         if not bool(todo.any()):
-            return lam.clamp_min(0.0)
-        y = ritz.abs() + 1e-3 * ritz.abs().amax(1, keepdim=True)  # stay positive on every component
+            return lam
+        # restart from the Ritz vector, kept positive on the group (the Perron vector is)
+        y = torch.where(start > 0, ritz.abs() + 1e-3 * ritz.abs().amax(1, keepdim=True), 0.0)
     raise RuntimeError(f"lambda_max: Lanczos did not reach tol={tol} in {max_restarts} restarts")
+
+
+def lambda_max(
+    edge_index: torch.Tensor,
+    n_scenes: int,
+    n_robots: int,
+    tol: float = 1e-12,
+    krylov: int = 48,
+    max_restarts: int = 200,
+    dense_max: int = 64,
+) -> torch.Tensor:
+    """Largest eigenvalue of each scene's symmetric binary adjacency, from its edge list: float64 ``[B]``.
+
+    ``edge_index [2, E]`` with node ids ``b * N + i`` and both directions of every edge. The
+    adjacency is block-diagonal over connected components, so lambda_max is the largest of the
+    components' own: components of at most ``dense_max`` robots (nearly all of them at the paper's
+    densities) get a batched dense ``eigvalsh`` of their small block; larger ones Lanczos (see
+    :func:`_lanczos_top`; a connected graph's top eigenvalue is simple, so the residual test
+    converges, where near-equal eigenvalues of two components would stall it). No edges: 0.
+    """
+    b, n = n_scenes, n_robots
+    dev = edge_index.device
+    lam = torch.zeros(b, dtype=torch.float64, device=dev)
+    if b == 0 or n == 0 or edge_index.shape[1] == 0:
+        return lam
+    labels = connected_components(edge_index, b * n)
+    comp_ids, comp = torch.unique(labels, return_inverse=True)  # node -> component index
+    n_comp = comp_ids.numel()
+    size = torch.bincount(comp, minlength=n_comp)
+    order = torch.argsort(comp, stable=True)
+    first = torch.cumsum(size, 0) - size
+    rank = torch.empty_like(comp)
+    rank[order] = torch.arange(b * n, device=dev) - first[comp[order]]  # node's slot in its block
+    lam_c = torch.zeros(n_comp, dtype=torch.float64, device=dev)
+    src, dst = edge_index[0], edge_index[1]
+    edge_comp = comp[dst]
+    # size buckets: (lo, hi] -> blocks of side hi (dense) or of the largest size (Lanczos)
+    bounds = [1, *[2**k for k in range(2, 64) if 2**k < dense_max], dense_max]
+    buckets = [(lo, hi, True) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
+    if int(size.max()) > dense_max:
+        buckets.append((dense_max, int(size.max()), False))
+    for lo, hi, dense in buckets:
+        sel = (size > lo) & (size <= hi)
+        if not bool(sel.any()):
+            continue
+        slot = torch.full((n_comp,), -1, dtype=torch.long, device=dev)
+        picked = sel.nonzero().squeeze(1)
+        slot[picked] = torch.arange(picked.numel(), device=dev)
+        e = slot[edge_comp] >= 0
+        k = slot[edge_comp[e]]
+        if dense:
+            blocks = torch.zeros(picked.numel(), hi, hi, dtype=torch.float64, device=dev)
+            blocks[k, rank[dst[e]], rank[src[e]]] = 1.0
+            lam_c[picked] = torch.linalg.eigvalsh(blocks)[:, -1]
+        else:
+            local = torch.stack([k * hi + rank[src[e]], k * hi + rank[dst[e]]])
+            start = (torch.arange(hi, device=dev) < size[picked, None]).double()
+            lam_c[picked] = _lanczos_top(local, start, tol, krylov, max_restarts)
+    lam.scatter_reduce_(0, comp_ids // n, lam_c, reduce="amax")
+    return lam.clamp_min(0.0)
 
 
 def sparse_graph_shift(
