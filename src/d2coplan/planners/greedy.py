@@ -5,11 +5,17 @@ come from one summed-area table; after each pick only the newly covered targets 
 picked box, at most ``footprint_size``^2 cells) are summed again, in a small local table, and
 subtracted from every candidate that intersects the picked box. That is O(N * (W^2 + N * A)) per
 problem instead of the O(N^2 * A * G^2) of re-summing masks, and runs over all problems at once.
+
+:func:`greedy_assign_rounds` gives the same assignment in rounds: every candidate that no
+interacting robot (cell-list neighbours whose boxes can meet) can pre-empt is picked at once, so
+big sparse worlds need tens of rounds instead of N steps.
 """
 
 from __future__ import annotations
 
 import torch
+
+from ..world.neighbors import cell_list_pairs, padded_neighbors
 
 
 def summed_area(x: torch.Tensor) -> torch.Tensor:
@@ -205,8 +211,6 @@ def interaction_pairs(boxes: torch.Tensor) -> torch.Tensor:
     ``boxes [P, N, A, 4]``; node ids ``p * N + i``. Two robots interact when the bounding boxes of
     their candidates intersect (a superset of any two candidates intersecting).
     """
-    from ..world.neighbors import cell_list_pairs
-
     p, n = boxes.shape[:2]
     lo = boxes[..., [0, 2]].amin(2)  # [P, N, 2] rows, cols
     hi = boxes[..., [1, 3]].amax(2)
@@ -247,8 +251,6 @@ def greedy_assign_rounds(
         return actions.view(p, n)
     if pairs is None:
         pairs = interaction_pairs(boxes)
-    from ..world.neighbors import padded_neighbors
-
     table = padded_neighbors(pairs, pn, include_self=False)  # [PN, M] interaction neighbours
     m = table.shape[1]
     pad = table < 0
