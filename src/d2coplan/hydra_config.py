@@ -2,16 +2,18 @@
 
 The entry points compose a config with Hydra and hand it here; :func:`load` turns it into the
 typed :class:`~d2coplan.configs.Config` (every group's dataclass, validated), which is what the
-library takes. :func:`compose` composes configs from Python (the report's parts, tests, notebooks)
-through Hydra's compose API.
+library takes. :func:`compose` composes configs from Python through Hydra's compose API and
+:func:`compose_config` types the result; :func:`patched` applies a nested mapping (a report scale,
+an experiment's per-regime overrides) to a typed object with Hydra's merge rules.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import importlib
+import re
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
@@ -163,3 +165,94 @@ def train_from_cfg(cfg: Any, output_dir: Any) -> dict[str, Any]:
     return train_planner(
         p["world"], p["planner"], p["data"], p["train"], output_dir, p["seed"], p["device"]
     )
+
+
+def compose_config(overrides: Sequence[str] = ()) -> Config:
+    """The typed :class:`Config` of ``conf/config.yaml`` composed with ``overrides`` (Hydra's compose
+    API, then :func:`load`): how library code builds a derived config, e.g. a group's option."""
+    return load(compose(overrides))
+
+
+_BARE = re.compile(r"[\w./\-+:@]+")
+
+
+def override(key: str, value: Any) -> str:
+    """A Hydra command-line override ``key=value`` (``None`` as ``null``; other strings quoted
+    unless they are plain words or paths)."""
+    if value is None:
+        text = "null"
+    elif isinstance(value, bool):
+        text = str(value).lower()
+    elif isinstance(value, str) and not _BARE.fullmatch(value):
+        text = "'" + value.replace("\\", "\\\\").replace("'", "\\'") + "'"
+    else:
+        text = str(value)
+    return f"{key}={text}"
+
+
+def _schema_of_target(target: str) -> type | None:
+    """The one ConfigStore schema whose ``_target_`` default is ``target`` (``None``: none or many)."""
+    from .configs import schemas
+
+    found = set()
+    for cls in schemas().values():
+        for f in dataclasses.fields(cls):
+            if f.name == "_target_" and f.default == target:
+                found.add(cls)
+    return found.pop() if len(found) == 1 else None
+
+
+def _retarget(obj: Any, patch: Mapping[str, Any]) -> Any:
+    """``obj`` rebuilt as the schema of the ``_target_`` that ``patch`` names (its fields that the
+    new schema has are kept), recursively; ``obj`` itself when the target does not change."""
+    target = patch.get("_target_")
+    if target is not None and target != getattr(obj, "_target_", target):
+        cls = _schema_of_target(str(target))
+        if cls is not None and cls is not type(obj):
+            kept = {
+                f.name: getattr(obj, f.name)
+                for f in dataclasses.fields(cls)
+                if f.init and f.name != "_target_" and hasattr(obj, f.name)
+            }
+            obj = cls(**kept)
+    changes = {}
+    for key, sub in patch.items():
+        value = getattr(obj, key, None)
+        if dataclasses.is_dataclass(value) and isinstance(sub, Mapping):
+            new = _retarget(value, sub)
+            if new is not value:
+                changes[key] = new
+    return dataclasses.replace(obj, **changes) if changes else obj
+
+
+def _check_patch_keys(obj: Any, patch: Mapping[str, Any], where: str) -> None:
+    """Raise ``ValueError`` naming every key of ``patch`` (at any depth) that ``obj`` lacks."""
+    known = {f.name for f in dataclasses.fields(obj)}
+    unknown = sorted(set(patch) - known)
+    if unknown:
+        raise ValueError(f"unknown {where or 'config'} key(s) {unknown}; allowed: {sorted(known)}")
+    for key, sub in patch.items():
+        value = getattr(obj, key)
+        if dataclasses.is_dataclass(value) and isinstance(sub, Mapping):
+            _check_patch_keys(value, sub, f"{where}.{key}" if where else key)
+
+
+def patched(obj: Any, patch: Mapping[str, Any] | None, where: str = "") -> Any:
+    """A copy of the config dataclass ``obj`` with the nested mapping ``patch`` merged in, as Hydra
+    merges a YAML onto its schema: values are type-checked and converted, the dataclasses' own
+    checks run again, a ``_target_`` of another registered schema switches to that schema, and an
+    unknown key raises ``ValueError`` naming ``where.key`` (``where``: the dotted path of ``obj`` in
+    the run's config, empty for the whole :class:`Config`). ``obj`` itself when ``patch`` is empty."""
+    if not patch:
+        return obj
+    if not dataclasses.is_dataclass(obj) or isinstance(obj, type):
+        raise TypeError(
+            f"{where or 'config'}: expected a config dataclass, got {type(obj).__name__}"
+        )
+    obj = _retarget(obj, patch)
+    _check_patch_keys(obj, patch, where)
+    try:
+        merged = OmegaConf.merge(OmegaConf.structured(obj), dict(patch))
+        return OmegaConf.to_object(merged)
+    except OmegaConfBaseException as err:
+        raise ValueError(f"invalid {where or 'config'}: {err}") from None
