@@ -389,12 +389,12 @@ def test_learned_planner_as_policy(tmp_path) -> None:
 
 
 def test_rollout_experiment_writes_table_and_figures(tmp_path, capsys) -> None:
-    from omegaconf import OmegaConf
-
     from d2coplan.experiments import rollout
+    from d2coplan.hydra_config import compose_config, patched
 
     _tiny_checkpoint(tmp_path / "planner.pt")
-    cfg = OmegaConf.create(
+    cfg = patched(
+        compose_config(["experiment=rollout"]),
         {
             "seed": 0,
             "world": SMALL.to_dict(),
@@ -406,7 +406,7 @@ def test_rollout_experiment_writes_table_and_figures(tmp_path, capsys) -> None:
                 "steps": 3,
                 "snapshots": [0, 2],
             },
-        }
+        },
     )
     res = rollout.run(cfg, tmp_path / "run")
     out = capsys.readouterr().out
@@ -419,25 +419,26 @@ def test_rollout_experiment_writes_table_and_figures(tmp_path, capsys) -> None:
     r = env.rollout(3, PlannerPolicy(Expert(SMALL), SMALL))
     want = r["next", "agents", "reward"][:, :, 0, 0].sum(1).double().mean().item()
     assert res["cumulative_coverage"]["expert"] == pytest.approx(want)
-    cfg.planner.checkpoint = None
-    cfg.evaluate.planners = ["random", "d2coplan"]
+    cfg = patched(
+        cfg, {"planner": {"checkpoint": None}, "evaluate": {"planners": ["random", "d2coplan"]}}
+    )
     res = rollout.run(cfg, tmp_path / "run2")
     assert "d2coplan skipped" in capsys.readouterr().out
     assert set(res["cumulative_coverage"]) == {"random"}
-    cfg.evaluate.stepz = 3
     with pytest.raises(ValueError, match=r"unknown evaluate key\(s\) \['stepz'\]"):
-        rollout.run(cfg, tmp_path / "run3")
+        rollout.run(patched(cfg, {"evaluate": {"stepz": 3}}), tmp_path / "run3")
 
 
 def test_rollout_experiment_config_composes() -> None:
     from hydra import compose, initialize_config_dir
 
     from d2coplan.configs import config_dir, register_configs
-    from d2coplan.experiments.rollout import RolloutOptions, rollout_options
+    from d2coplan.experiments.rollout import RolloutOptions
+    from d2coplan.hydra_config import load
 
     register_configs()
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
         cfg = compose("config", overrides=["experiment=rollout", "evaluate.steps=4"])
-    opts = rollout_options(cfg.evaluate)
+    opts = load(cfg).evaluate
     assert opts.kind == "rollout" and opts.steps == 4
     assert opts.planners == RolloutOptions().planners

@@ -263,13 +263,15 @@ def test_design_card_command_writes_metrics(tmp_path: Path) -> None:
 def test_experiment_config_composes(hydra_conf) -> None:
     from hydra import compose
 
-    from d2coplan.experiments.dmp import _options, regime_config
+    from d2coplan.experiments.dmp import regime_config
+    from d2coplan.hydra_config import load
 
     cfg = compose("config", overrides=["experiment=dmp", "data.cache_dir=/tmp/x"])
     assert cfg.evaluate.kind == "dmp" and cfg.mapper.name == "dmp"
-    opts = _options(cfg.evaluate)
+    config = load(cfg)
+    opts = config.evaluate
     assert opts.regimes == ["separate", "joint", "frozen"]
     for name in opts.regimes:
-        r = regime_config(cfg, name, opts)
+        r = regime_config(config, name, opts)
         assert isinstance(r, REGIMES[name].config)
         assert r.name == name and r.data.cache_dir == "/tmp/x"

@@ -14,6 +14,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
 from d2coplan.configs import config_dir, register_configs
+from d2coplan.hydra_config import load
 from d2coplan.reuse import planner_key
 
 register_configs()
@@ -53,7 +54,7 @@ def cache(tmp_path_factory) -> Path:
 def _cfg(*overrides: str):
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        return compose(config_name="config", overrides=list(overrides))
+        return load(compose(config_name="config", overrides=list(overrides)))
 
 
 def test_reuse_key_covers_what_determines_the_model() -> None:

@@ -28,8 +28,8 @@ def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
     """Run the experiment ``cfg.evaluate.kind`` and write ``evaluate.json`` into ``output_dir``."""
     from . import experiments
 
-    load(cfg)  # every value checked (typed) before any work
-    result = experiments.run(str(cfg.evaluate.kind), cfg, output_dir)
+    config = load(cfg)  # every value checked (typed) before any work; the library gets the types
+    result = experiments.run(str(config.evaluate.kind), config, output_dir)
     atomic_write_json(result, Path(output_dir) / RESULT_FILE)
     return result
 

@@ -4,7 +4,8 @@ The entry points compose a config with Hydra and hand it here; :func:`load` turn
 typed :class:`~d2coplan.configs.Config` (every group's dataclass, validated), which is what the
 library takes. :func:`compose` composes configs from Python through Hydra's compose API and
 :func:`compose_config` types the result; :func:`patched` applies a nested mapping (a report scale,
-an experiment's per-regime overrides) to a typed object with Hydra's merge rules.
+an experiment's per-regime overrides) to a typed object with Hydra's merge rules. Below this module
+no code sees a ``DictConfig``.
 """
 
 from __future__ import annotations
@@ -68,29 +69,15 @@ def load(cfg: DictConfig) -> Config:
     return obj
 
 
-def to_object(node: Any) -> Any:
-    """A typed object of any config node (a DictConfig with a schema, or plain data as is)."""
-    if isinstance(node, DictConfig):
-        return OmegaConf.to_object(node)
-    return node
-
-
-def plain_dict(node: Any) -> dict:
-    """A config node (DictConfig, dataclass, mapping or None) as a plain, resolved ``dict``."""
-    if node is None:
-        return {}
-    if isinstance(node, DictConfig):
-        return OmegaConf.to_container(node, resolve=True)  # type: ignore[return-value]
-    if dataclasses.is_dataclass(node):
-        return dataclasses.asdict(node)
-    return dict(node)
-
-
 def world_config(node: Any) -> WorldConfig:
     """:class:`WorldConfig` from a ``world`` node or plain dict (unknown keys raise)."""
     if isinstance(node, WorldConfig):
         return node
-    return WorldConfig.from_dict(plain_dict(node))
+    if isinstance(node, DictConfig):
+        return WorldConfig.from_dict(OmegaConf.to_container(node, resolve=True))  # type: ignore[arg-type]
+    if dataclasses.is_dataclass(node):
+        return WorldConfig.from_dict(dataclasses.asdict(node))  # type: ignore[arg-type]
+    return WorldConfig.from_dict(dict(node))
 
 
 def compose(overrides: Sequence[str] = (), config_name: str = "config") -> DictConfig:
@@ -122,49 +109,14 @@ def check_planner(cfg: Config, learned: bool) -> None:
         )
 
 
-def check_keys(d: dict, cls: type, where: str) -> None:
-    """Raise ``ValueError`` naming ``where.key`` for every key of ``d`` that dataclass ``cls`` lacks."""
-    known = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(d) - known)
-    if unknown:
-        raise ValueError(
-            f"unknown key(s) {[f'{where}.{k}' for k in unknown]}; allowed: {sorted(known)}"
-        )
-
-
 def typed(node: Any, schema: type) -> Any:
     """``node`` merged onto ``schema`` and built as that dataclass (ill-typed or unknown keys raise)."""
     base = OmegaConf.structured(schema)
     if node is not None:
-        base = OmegaConf.merge(base, node if isinstance(node, DictConfig) else plain_dict(node))
+        if not isinstance(node, DictConfig):
+            node = dataclasses.asdict(node) if dataclasses.is_dataclass(node) else dict(node)
+        base = OmegaConf.merge(base, node)
     return OmegaConf.to_object(base)
-
-
-def parts(cfg: Any) -> dict[str, Any]:
-    """Typed ``world``, ``planner``, ``data``, ``train``, ``seed``, ``device`` of any full config node
-    (composed, or a plain copy such as the report's), each checked against its schema."""
-    from .configs import DataSchema
-    from .planners.base import D2CoPlanSchema
-    from .training import TrainConfig
-
-    return {
-        "world": world_config(cfg.world),
-        "planner": typed(cfg.planner, D2CoPlanSchema),
-        "data": typed(cfg.data, DataSchema),
-        "train": typed(cfg.train, TrainConfig),
-        "seed": int(cfg.get("seed", 0)),
-        "device": str(cfg.get("device", "cpu")),
-    }
-
-
-def train_from_cfg(cfg: Any, output_dir: Any) -> dict[str, Any]:
-    """:func:`d2coplan.pipeline.train_planner` on a config node (used by the experiments)."""
-    from .pipeline import train_planner
-
-    p = parts(cfg)
-    return train_planner(
-        p["world"], p["planner"], p["data"], p["train"], output_dir, p["seed"], p["device"]
-    )
 
 
 def compose_config(overrides: Sequence[str] = ()) -> Config:

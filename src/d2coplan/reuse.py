@@ -4,7 +4,7 @@
 dataset (``data`` without ``cache_dir``), the planner (without ``checkpoint``), the training
 schedule (without keys that only change logging, such as ``progress``/``logger``/``threads``) and
 ``seed`` -- and looks for ``<cache>/planners/<key>/planner.pt``. On a miss it trains with
-:func:`d2coplan.train.train_planner` into a temporary folder beside it and renames the folder into
+:func:`d2coplan.pipeline.train_planner` into a temporary folder beside it and renames the folder into
 place, so a reader never sees half a cache entry and two racing writers keep one of two identical
 results. On a hit it trains nothing and logs what it reused.
 
@@ -18,6 +18,7 @@ a GPU is reused on the CPU and vice versa (the manifest records where it was tra
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
@@ -28,11 +29,13 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
-
-from omegaconf import DictConfig, OmegaConf
+from typing import TYPE_CHECKING, Any
 
 from .io import atomic_write_text
+from .pipeline import PLANNER_FILE
+
+if TYPE_CHECKING:
+    from .configs import Config
 
 log = logging.getLogger(__name__)
 
@@ -40,7 +43,6 @@ CACHE_VERSION = 1
 """Bumped when the meaning of a cache entry changes (old entries are then never hit)."""
 
 MANIFEST = "manifest.json"
-PLANNER_FILE = "planner.pt"
 # train keys that change what is printed or logged, never the weights
 TRAIN_KEYS_IGNORED = ("resume", "logger", "progress", "eval_trials", "eval_batch_size", "threads")
 # files of a training run that the cache does not need (optimizer state, duplicate weights)
@@ -77,8 +79,13 @@ class Reuse:
 
 
 def _plain(node: Any) -> Any:
-    if isinstance(node, DictConfig):
-        return OmegaConf.to_container(node, resolve=True)
+    """A config dataclass (or plain data) as JSON-ready data: dicts, lists and scalars."""
+    if dataclasses.is_dataclass(node) and not isinstance(node, type):
+        return {f.name: _plain(getattr(node, f.name)) for f in dataclasses.fields(node)}
+    if isinstance(node, dict):
+        return {k: _plain(v) for k, v in node.items()}
+    if isinstance(node, list | tuple):
+        return [_plain(v) for v in node]
     return node
 
 
@@ -96,36 +103,37 @@ def digest(payload: Any) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def planner_key_payload(cfg: DictConfig) -> dict[str, Any]:
-    """Everything that determines a trained planner of ``cfg`` (world, data, planner, train, seed)."""
-    from .hydra_config import world_config
+def planner_key_payload(config: Config) -> dict[str, Any]:
+    """Everything that determines a trained planner of ``config`` (world, data, planner, train,
+    seed); the same for a config however it was built (composed, replaced or patched)."""
+    from .pipeline import world_of
 
-    data = _strip(_plain(cfg.data), ("cache_dir",))
-    planner = _strip(_plain(cfg.planner), ("checkpoint",))
-    train = _strip(_plain(cfg.train), TRAIN_KEYS_IGNORED)
+    data = _strip(_plain(config.data), ("cache_dir",))
+    planner = _strip(_plain(config.planner), ("checkpoint",))
+    train = _strip(_plain(config.train), TRAIN_KEYS_IGNORED)
     return {
         "version": CACHE_VERSION,
         "kind": "planner",
-        "world": world_config(cfg.world).to_dict(),
+        "world": world_of(config.world).to_dict(),
         "data": data,
         "planner": planner,
         "train": train,
-        "seed": int(cfg.seed),
+        "seed": int(config.seed),
     }
 
 
-def planner_key(cfg: DictConfig) -> str:
-    """The cache key of the planner that ``cfg`` trains."""
-    return digest(planner_key_payload(cfg))
+def planner_key(config: Config) -> str:
+    """The cache key of the planner that ``config`` trains."""
+    return digest(planner_key_payload(config))
 
 
-def cache_root(cfg: DictConfig | None = None, cache_dir: str | os.PathLike | None = None) -> Path:
+def cache_root(config: Config | None = None, cache_dir: str | os.PathLike | None = None) -> Path:
     """``cache_dir`` if given, else ``<data.cache_dir>`` (``.cache/d2coplan`` when null)."""
     from .paths import resolve_path
 
     if cache_dir is not None:
         return resolve_path(str(cache_dir))
-    base = None if cfg is None else cfg.get("data", {}).get("cache_dir")
+    base = None if config is None else getattr(config.data, "cache_dir", None)
     return resolve_path(str(base) if base is not None else ".cache/d2coplan")
 
 
@@ -209,29 +217,26 @@ def _checkpoint_loads(folder: Path) -> bool:
 
 
 def train_or_reuse(
-    cfg: DictConfig, cache_dir: str | os.PathLike | None = None, label: str = ""
+    config: Config, cache_dir: str | os.PathLike | None = None, label: str = ""
 ) -> Reuse:
-    """The planner that ``cfg`` trains: from the cache when its key is there, else trained now."""
-    from .hydra_config import train_from_cfg as train_planner
-    from .pipeline import METRICS_FILE
-    from .pipeline import PLANNER_FILE as TRAIN_PLANNER_FILE
+    """The planner that ``config`` trains: from the cache when its key is there, else trained now."""
+    from .pipeline import METRICS_FILE, train_planner, world_of
 
-    payload = planner_key_payload(cfg)
+    payload = planner_key_payload(config)
     key = digest(payload)
-    root = cache_root(cfg, cache_dir) / "planners"
+    root = cache_root(config, cache_dir) / "planners"
     if not label:
-        label = f"N={cfg.data.n_robots}, density={cfg.world.density}"
+        label = f"N={config.data.n_robots}, density={config.world.density}"
 
     def build(tmp: Path) -> dict[str, Any]:
-        run_cfg = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
-        OmegaConf.set_struct(run_cfg, False)
-        run_cfg.planner.checkpoint = None
-        metrics = train_planner(run_cfg, tmp)
+        planner = dataclasses.replace(config.planner, checkpoint=None)
+        world = world_of(config.world)
+        metrics = train_planner(
+            world, planner, config.data, config.train, tmp, config.seed, config.device
+        )
         for name in _DROPPED:
             (tmp / name).unlink(missing_ok=True)
-        assert (tmp / TRAIN_PLANNER_FILE).is_file(), "train_planner wrote no planner.pt"
-        if TRAIN_PLANNER_FILE != PLANNER_FILE:
-            os.replace(tmp / TRAIN_PLANNER_FILE, tmp / PLANNER_FILE)
+        assert (tmp / PLANNER_FILE).is_file(), "train_planner wrote no planner.pt"
         (tmp / METRICS_FILE).unlink(missing_ok=True)  # the manifest holds the metrics
         metrics.pop("checkpoint", None)
         return metrics

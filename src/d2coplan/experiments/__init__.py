@@ -1,7 +1,8 @@
 """Evaluation experiments and their registry: ``python -m d2coplan.evaluate experiment=<preset>``.
 
 Each experiment is a module with a config dataclass (the schema of ``conf/evaluate/<name>.yaml``)
-and ``run(cfg, output_dir) -> dict``; :data:`EXPERIMENTS` lists them. Presets in
+and ``run(config, output_dir) -> dict`` taking the typed :class:`~d2coplan.configs.Config`
+(``config.evaluate`` is its dataclass); :data:`EXPERIMENTS` lists them. Presets in
 ``conf/experiment/`` only select an ``evaluate`` option and override values (Hydra's
 "configuring experiments" pattern). Adding an experiment: a module, one registry entry, one YAML.
 """
@@ -10,13 +11,16 @@ from __future__ import annotations
 
 import importlib
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 from .dmp import DMPExperimentOptions
 from .generalization import GeneralizationOptions
 from .report import ReportConfig
 from .rollout import RolloutOptions
 from .scaling import ScalingConfig
+
+if TYPE_CHECKING:
+    from ..configs import Config
 
 
 class Experiment(NamedTuple):
@@ -41,12 +45,19 @@ def available() -> list[str]:
     return sorted(EXPERIMENTS)
 
 
-def run(kind: str, cfg: Any, output_dir: str | Path) -> dict:
-    """Run the experiment ``kind`` on config ``cfg`` into ``output_dir``."""
+def run(kind: str, config: Config, output_dir: str | Path) -> dict:
+    """Run the experiment ``kind`` on the typed ``config`` into ``output_dir``."""
     if kind not in EXPERIMENTS:
         raise ValueError(f"unknown evaluate.kind={kind!r}; allowed: {available()}")
-    module = importlib.import_module(EXPERIMENTS[kind].module)
-    return module.run(cfg, Path(output_dir))
+    entry = EXPERIMENTS[kind]
+    if not isinstance(config.evaluate, entry.config):
+        raise ValueError(
+            f"evaluate.kind={kind} but the evaluate options are "
+            f"{type(config.evaluate).__name__}, not {entry.config.__name__}: select them with "
+            f"evaluate={kind} (or an experiment=<preset> that does)"
+        )
+    module = importlib.import_module(entry.module)
+    return module.run(config, Path(output_dir))
 
 
 __all__ = ["EXPERIMENTS", "Experiment", "available", "run"]

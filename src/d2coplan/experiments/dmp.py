@@ -21,16 +21,18 @@ import dataclasses
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 from matplotlib.figure import Figure
-from omegaconf import DictConfig, OmegaConf
 
-from ..hydra_config import check_keys, compose, parts, plain_dict, typed
+from ..hydra_config import compose_config, override, patched
 from ..io import atomic_write_text
 from ..mappers import DMPMapperConfig
-from ..regimes import REGIMES, make_context, pretrain_planner, run_context
+from ..regimes import REGIMES, RegimeConfig, make_context, pretrain_planner, run_context
+
+if TYPE_CHECKING:
+    from ..configs import Config
 
 log = logging.getLogger(__name__)
 
@@ -54,7 +56,7 @@ LABELS = {
 
 @dataclass
 class DMPExperimentOptions:
-    """``evaluate`` node of ``conf/experiment/dmp.yaml``."""
+    """``conf/evaluate/dmp.yaml``: the regimes run on one dataset (checked when built)."""
 
     kind: str = "dmp"
     regimes: list[str] = field(default_factory=lambda: list(REGIMES))  # run in this order
@@ -64,52 +66,52 @@ class DMPExperimentOptions:
     pretrain: dict | None = None  # shared planner pre-training stage (None: the frozen regime's)
     overrides: dict = field(default_factory=dict)  # per regime, merged onto conf/regime/<name>.yaml
 
-
-def _options(node: Any) -> DMPExperimentOptions:
-    d = plain_dict(node)
-    check_keys(d, DMPExperimentOptions, "evaluate")
-    opts = DMPExperimentOptions(**d)
-    bad = [r for r in opts.regimes if r not in REGIMES]
-    if bad or not opts.regimes:
-        raise ValueError(f"evaluate.regimes={opts.regimes}: allowed regimes are {list(REGIMES)}")
-    return opts
+    def __post_init__(self) -> None:
+        bad = [r for r in self.regimes if r not in REGIMES]
+        if bad or not self.regimes:
+            raise ValueError(
+                f"evaluate.regimes={self.regimes}: allowed regimes are {list(REGIMES)}"
+            )
 
 
-def regime_config(cfg: DictConfig, name: str, opts: DMPExperimentOptions):
-    """The typed config of regime ``name`` (``conf/regime/<name>.yaml``, composed through Hydra)
-    with the experiment's shared data and pre-training stage and ``evaluate.overrides[name]``."""
-    cache = cfg.data.get("cache_dir")
-    composed = compose([f"regime={name}", f"data.cache_dir={'null' if cache is None else cache}"])
-    node = OmegaConf.create(OmegaConf.to_container(composed.regime, resolve=True))
+def regime_config(config: Config, name: str, opts: DMPExperimentOptions) -> RegimeConfig:
+    """The typed config of regime ``name`` (``conf/regime/<name>.yaml``, composed through Hydra
+    with the run's ``data.cache_dir``) with the experiment's shared data and pre-training stage and
+    ``evaluate.overrides[name]``."""
+    cache = getattr(config.data, "cache_dir", None)
+    regime = compose_config([f"regime={name}", override("data.cache_dir", cache)]).regime
     shared: dict[str, Any] = {}
     if opts.data is not None:
         shared["data"] = opts.data
-    if opts.pretrain is not None and "pretrain" in node:
+    if opts.pretrain is not None and hasattr(regime, "pretrain"):
         shared["pretrain"] = opts.pretrain
-    node = OmegaConf.merge(node, shared, opts.overrides.get(name, {}))
-    return typed(node, REGIMES[name].config)
+    regime = patched(regime, shared, "evaluate")
+    return patched(regime, opts.overrides.get(name), f"evaluate.overrides.{name}")
 
 
-def regime_context(cfg: DictConfig, name: str, opts: DMPExperimentOptions, output_dir: Path, data):
+def regime_context(
+    config: Config, name: str, opts: DMPExperimentOptions, output_dir: Path, data
+) -> Any:
     """The :class:`~d2coplan.regimes.RegimeContext` of regime ``name`` on the run's world/planner."""
-    from ..pipeline import build_model, load_planner, resolve_device
+    from ..paths import resolve_path
+    from ..pipeline import build_model, load_planner, resolve_device, world_of
 
-    p = parts(cfg)
-    world, planner = p["world"], p["planner"]
+    world, planner = world_of(config.world), config.planner
     pretrained = None
     if planner.checkpoint:
-        from ..paths import resolve_path
-
         pretrained = load_planner(resolve_path(planner.checkpoint), world)
+    mapper = config.mapper
+    if not isinstance(mapper, DMPMapperConfig):  # e.g. evaluate=dmp with mapper=oracle
+        mapper = DMPMapperConfig()
     return make_context(
         world,
-        regime_config(cfg, name, opts),
-        typed(cfg.mapper, DMPMapperConfig),
+        regime_config(config, name, opts),
+        mapper,
         lambda: build_model(planner, world),
         output_dir,
-        train=p["train"],
-        seed=p["seed"],
-        device=resolve_device(p["device"]),
+        train=config.train,
+        seed=int(config.seed),
+        device=resolve_device(str(config.device)),
         data=data,
         pretrained_planner=pretrained,
     )
@@ -160,11 +162,11 @@ def format_table(results: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
+def run(config: Config, output_dir: str | Path) -> dict[str, Any]:
     """Run the regimes on one dataset, draw Fig. 6/7, write and print ``results.md``."""
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
-    opts = _options(cfg.evaluate)
+    opts: DMPExperimentOptions = config.evaluate
     results: dict[str, dict[str, Any]] = {}
     per_scene: dict[str, dict[str, list[float]]] = {}
     shared_planner: torch.nn.Module | None = None
@@ -172,7 +174,7 @@ def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
     data = None
     for name in opts.regimes:
         # the same episodes for every regime (generated or loaded once)
-        ctx = regime_context(cfg, name, opts, output_dir / name, data)
+        ctx = regime_context(config, name, opts, output_dir / name, data)
         data = ctx.data
         if REGIMES[name].uses_pretrained_planner:
             if shared_planner is None:

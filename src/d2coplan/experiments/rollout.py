@@ -17,16 +17,18 @@ from __future__ import annotations
 import csv
 import io
 import logging
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
-from omegaconf import DictConfig, OmegaConf
 
-from ..hydra_config import world_config
 from ..io import atomic_write_text
 from ..paths import resolve_path
+from ..pipeline import world_of
+
+if TYPE_CHECKING:
+    from ..configs import Config
 
 log = logging.getLogger(__name__)
 
@@ -35,7 +37,7 @@ PLANNERS = ("expert", "dg", "random", "d2coplan", "oracle")
 
 @dataclass
 class RolloutOptions:
-    """The ``evaluate`` node of ``experiment=rollout`` (unknown keys raise naming them)."""
+    """``conf/evaluate/rollout.yaml``: closed-loop episodes (checked when built)."""
 
     kind: str = "rollout"
     planners: list[str] = field(default_factory=lambda: ["expert", "dg", "random", "d2coplan"])
@@ -48,34 +50,21 @@ class RolloutOptions:
     snapshots: list[int] = field(default_factory=lambda: [0, 3, 6, 9])
     episode: int = 0
 
-
-def rollout_options(node: Any) -> RolloutOptions:
-    """Typed options from a DictConfig or mapping; misspelt or ill-typed keys raise."""
-    plain = OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else node
-    plain = dict(plain or {})
-    known = {f.name for f in fields(RolloutOptions)}
-    unknown = sorted(set(plain) - known)
-    if unknown:
-        raise ValueError(
-            f"unknown evaluate key(s) {unknown} for kind=rollout; allowed: {sorted(known)}"
-        )
-    merged = OmegaConf.merge(OmegaConf.structured(RolloutOptions), plain)
-    opts = RolloutOptions(**OmegaConf.to_container(merged))
-    bad = [p for p in opts.planners if p not in PLANNERS]
-    if bad:
-        raise ValueError(
-            f"unknown planner(s) {bad} in evaluate.planners; allowed: {list(PLANNERS)}"
-        )
-    if opts.steps < 1:
-        raise ValueError(f"evaluate.steps={opts.steps} is out of range; allowed: >= 1")
-    if not 0 <= opts.episode < opts.num_envs:
-        raise ValueError(
-            f"evaluate.episode={opts.episode} is out of range; allowed: [0, {opts.num_envs - 1}]"
-        )
-    return opts
+    def __post_init__(self) -> None:
+        bad = [p for p in self.planners if p not in PLANNERS]
+        if bad:
+            raise ValueError(
+                f"unknown planner(s) {bad} in evaluate.planners; allowed: {list(PLANNERS)}"
+            )
+        if self.steps < 1:
+            raise ValueError(f"evaluate.steps={self.steps} is out of range; allowed: >= 1")
+        if not 0 <= self.episode < self.num_envs:
+            raise ValueError(
+                f"evaluate.episode={self.episode} is out of range; allowed: [0, {self.num_envs - 1}]"
+            )
 
 
-def make_policies(cfg: Any, world, opts: RolloutOptions) -> tuple[dict[str, Any], list[str]]:
+def make_policies(config: Config, world, opts: RolloutOptions) -> tuple[dict[str, Any], list[str]]:
     """One :class:`PlannerPolicy` per planner name, and notes on the planners that were skipped."""
     from ..envs import PlannerPolicy
     from ..planners import DecentralizedGreedy, Expert, RandomPlanner
@@ -88,7 +77,7 @@ def make_policies(cfg: Any, world, opts: RolloutOptions) -> tuple[dict[str, Any]
         elif name == "dg":
             policies[name] = PlannerPolicy(DecentralizedGreedy(world), world, key)
         elif name == "random":
-            policies[name] = PlannerPolicy(RandomPlanner(world, seed=int(cfg.seed)), world, key)
+            policies[name] = PlannerPolicy(RandomPlanner(world, seed=int(config.seed)), world, key)
         elif name == "oracle":
             if not world.moving:
                 notes.append("oracle skipped: it needs moving targets (world.moving=true)")
@@ -96,7 +85,7 @@ def make_policies(cfg: Any, world, opts: RolloutOptions) -> tuple[dict[str, Any]
             okey = "uncovered_targets" if opts.covered_once else "next_targets"
             policies[name] = PlannerPolicy(Expert(world), world, okey)
         elif name == "d2coplan":
-            path = cfg.planner.get("checkpoint") if "planner" in cfg else None
+            path = getattr(config.planner, "checkpoint", None)
             if path is None:
                 notes.append("d2coplan skipped: no planner.checkpoint given")
                 continue
@@ -111,15 +100,15 @@ def make_policies(cfg: Any, world, opts: RolloutOptions) -> tuple[dict[str, Any]
     return policies, notes
 
 
-def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
+def run(config: Config, output_dir: str | Path) -> dict[str, Any]:
     """Roll out every planner on the same seeded episodes; table, CSV, PNGs into ``output_dir``."""
     from ..envs import CoverageEnv
 
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
-    opts = rollout_options(cfg.evaluate)
-    world = world_config(cfg.world)
-    policies, notes = make_policies(cfg, world, opts)
+    opts: RolloutOptions = config.evaluate
+    world = world_of(config.world)
+    policies, notes = make_policies(config, world, opts)
     for note in notes:
         print(f"note: {note}", flush=True)
     env = CoverageEnv(

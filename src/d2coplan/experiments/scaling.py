@@ -30,14 +30,16 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
-from omegaconf import DictConfig
 
-from ..hydra_config import world_config
 from ..io import atomic_write_text
 from ..paths import resolve_path
+from ..pipeline import resolve_device, train_planner, world_of
+
+if TYPE_CHECKING:
+    from ..configs import Config
 
 log = logging.getLogger(__name__)
 
@@ -60,30 +62,43 @@ class ScalingConfig:
     seed: int = 1234
     train_if_missing: bool = True
 
+    def __post_init__(self) -> None:
+        bad = [p for p in self.planners if p not in PLANNERS]
+        if bad:
+            raise ValueError(
+                f"unknown planner(s) {bad} in evaluate.planners; allowed: {list(PLANNERS)}"
+            )
+        if int(self.trials) < 1 or int(self.timing_trials) < 1:
+            raise ValueError("evaluate.trials and evaluate.timing_trials must be >= 1")
 
-def learned_planner(cfg: DictConfig, output_dir: Path, world) -> tuple[Any, Path]:
+
+def learned_planner(config: Config, output_dir: Path, world) -> tuple[Any, Path]:
     """D2CoPlan from ``planner.checkpoint`` (or trained now, see the module docstring)."""
     from ..planners.learned import LearnedPlanner
 
-    path = cfg.planner.checkpoint
+    path = getattr(config.planner, "checkpoint", None)
     if path is None:
-        if not cfg.evaluate.get("train_if_missing", False):
+        if not config.evaluate.train_if_missing:
             raise ValueError(
                 "evaluate needs a trained D2CoPlan: pass planner.checkpoint=PATH (the planner.pt "
                 "written by python -m d2coplan.train), set evaluate.train_if_missing=true, or drop "
                 "d2coplan from evaluate.planners"
             )
-        from ..hydra_config import train_from_cfg
-
         log.warning("planner.checkpoint is null: training a D2CoPlan first (into %s)", output_dir)
-        metrics = train_from_cfg(cfg, output_dir / "train")
+        metrics = train_planner(
+            world,
+            config.planner,
+            config.data,
+            config.train,
+            output_dir / "train",
+            config.seed,
+            config.device,
+        )
         path = metrics["checkpoint"]
     path = resolve_path(path)
     if not path.is_file():
         raise FileNotFoundError(f"planner.checkpoint={path} does not exist")
-    from ..pipeline import resolve_device
-
-    device = resolve_device(str(cfg.device))
+    device = resolve_device(str(config.device))
     return LearnedPlanner.from_checkpoint(path, world_config=world, device=device), path
 
 
@@ -139,7 +154,7 @@ def _quantile(x: torch.Tensor, q: float) -> float:
     return float(torch.quantile(x.double(), q))
 
 
-def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
+def run(config: Config, output_dir: str | Path) -> dict[str, Any]:
     """Run the scaling experiment; writes CSV, markdown and PNGs into ``output_dir``."""
     from .. import plotting
     from ..planners import DecentralizedGreedy, Expert, RandomPlanner
@@ -147,22 +162,15 @@ def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
 
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
-    ev = cfg.evaluate
-    world = world_config(cfg.world)
+    ev: ScalingConfig = config.evaluate
+    world = world_of(config.world)
     names = [str(p) for p in ev.planners]
-    bad = [p for p in names if p not in PLANNERS]
-    if bad:
-        raise ValueError(
-            f"unknown planner(s) {bad} in evaluate.planners; allowed: {list(PLANNERS)}"
-        )
-    if int(ev.trials) < 1 or int(ev.timing_trials) < 1:
-        raise ValueError("evaluate.trials and evaluate.timing_trials must be >= 1")
     ns = [int(n) for n in ev.n_robots]
 
     planners: dict[str, Callable] = {
         "expert": Expert(world),
         "dg": DecentralizedGreedy(world),
-        "random": RandomPlanner(world, seed=int(cfg.seed)),
+        "random": RandomPlanner(world, seed=int(config.seed)),
     }
     if "expert_loop" in names:
         from ..planners.reference import expert_ref
@@ -170,7 +178,7 @@ def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
         planners["expert_loop"] = lambda scenes: expert_ref(world, scenes)
     checkpoint = None
     if "d2coplan" in names:
-        planners["d2coplan"], checkpoint = learned_planner(cfg, output_dir, world)
+        planners["d2coplan"], checkpoint = learned_planner(config, output_dir, world)
 
     rows: list[dict[str, Any]] = []
     trials: list[dict[str, Any]] = []

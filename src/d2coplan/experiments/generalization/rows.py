@@ -12,7 +12,7 @@ assembles every row of the sweep on ``on_multirun_end`` into ``table.md``, ``tab
 
 The test scenes of a column depend only on ``evaluate.seed`` and the test value, so every row of a
 column is scored on the same scenes. Only the swept quantity changes between train and test: the
-grid, ranges and mixture stay those of ``cfg.world``.
+grid, ranges and mixture stay those of the run's ``world``.
 """
 
 from __future__ import annotations
@@ -22,14 +22,16 @@ import logging
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
-from omegaconf import DictConfig
 
-from ...hydra_config import check_keys, plain_dict, world_config
 from ...io import atomic_write_text
+from ...pipeline import world_of
 from .table import ROW_FILE, markdown_table
+
+if TYPE_CHECKING:
+    from ...configs import Config
 
 log = logging.getLogger(__name__)
 
@@ -39,7 +41,7 @@ BASELINES = ("dg", "random")
 
 @dataclass
 class GeneralizationOptions:
-    """``evaluate`` node of ``conf/experiment/generalization_*.yaml``."""
+    """``conf/evaluate/generalization.yaml`` (``experiment=generalization_*``), checked when built."""
 
     kind: str = "generalization"
     axis: str = "n_robots"  # n_robots (Table I) | density (Table II): what train and test vary
@@ -64,16 +66,9 @@ class GeneralizationOptions:
         self.test = [cast(v) for v in self.test]
 
 
-def options(node: Any) -> GeneralizationOptions:
-    """:class:`GeneralizationOptions` from an ``evaluate`` node (unknown keys raise, naming them)."""
-    d = plain_dict(node)
-    check_keys(d, GeneralizationOptions, "evaluate")
-    return GeneralizationOptions(**d)
-
-
-def train_value(cfg: DictConfig, axis: str) -> float:
-    """The value of ``axis`` that the planner of ``cfg`` is trained on."""
-    return int(cfg.data.n_robots) if axis == "n_robots" else float(cfg.world.density)
+def train_value(config: Config, axis: str) -> float:
+    """The value of ``axis`` that the planner of ``config`` is trained on."""
+    return int(config.data.n_robots) if axis == "n_robots" else float(config.world.density)
 
 
 def _test_generator(seed: int, axis: str, value: float) -> torch.Generator:
@@ -121,28 +116,29 @@ def evaluate_cell(
 
 
 def evaluate_row(
-    cfg: DictConfig, output_dir: str | Path, opts: GeneralizationOptions | None = None
+    config: Config, output_dir: str | Path, opts: GeneralizationOptions | None = None
 ) -> dict[str, Any]:
-    """Train or reuse the planner of ``cfg``, score it on every test value, write ``row.json``."""
+    """Train or reuse the planner of ``config``, score it on every test value, write ``row.json``
+    (``opts``: the options to use instead of ``config.evaluate``)."""
     from ...planners.learned import LearnedPlanner
     from ...reuse import train_or_reuse
 
     t0 = time.perf_counter()
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
-    opts = opts or options(cfg.evaluate)
-    trained_on = train_value(cfg, opts.axis)
-    reuse = train_or_reuse(cfg, cache_dir=opts.cache_dir)
+    opts = opts or config.evaluate
+    trained_on = train_value(config, opts.axis)
+    reuse = train_or_reuse(config, cache_dir=opts.cache_dir)
     log.info("%s", reuse.describe())
     t_train = time.perf_counter() - t0
-    world = world_config(cfg.world)
+    world = world_of(config.world)
     cells = []
     for value in opts.test:
         if opts.axis == "n_robots":
             test_world, n = world, int(value)
         else:
-            test_world = world_config({**world.to_dict(), "density": float(value)})
-            n = int(cfg.data.n_robots)
+            test_world = world_of({**world.to_dict(), "density": float(value)})
+            n = int(config.data.n_robots)
         planner = LearnedPlanner.from_checkpoint(reuse.checkpoint, world_config=test_world)
         cells.append(evaluate_cell(planner, test_world, n, opts, value))
         log.info("train %s -> test %s: %.4f", trained_on, value, cells[-1]["ratio"])
@@ -166,8 +162,8 @@ def evaluate_row(
     return row
 
 
-def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
-    """One job of the sweep: the row of the planner that ``cfg`` trains (``evaluate.kind``)."""
-    row = evaluate_row(cfg, output_dir)
+def run(config: Config, output_dir: str | Path) -> dict[str, Any]:
+    """One job of the sweep: the row of the planner that ``config`` trains (``evaluate.kind``)."""
+    row = evaluate_row(config, output_dir)
     print(markdown_table([row]), flush=True)
     return row

@@ -232,6 +232,7 @@ class GeneralizationTable(Callback):
             print(out["dg_markdown"], flush=True)
         print(f"table: {out['files']['markdown']} {out['files']['png']}", flush=True)
 
+    # Hydra's callback API hands over its composed config: only the folder (a string) is read
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         """Read every job's ``row.json`` under ``hydra.sweep.dir`` and write the table there."""
         self._assemble(resolve_path(str(config.hydra.sweep.dir)))

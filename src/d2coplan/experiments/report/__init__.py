@@ -27,39 +27,40 @@ import shutil
 import time
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
-
-from omegaconf import DictConfig
+from typing import TYPE_CHECKING, Any
 
 from ...io import atomic_write_text
 from ...paths import resolve_path
-from .options import FIGURES, PARTS, REPORT_FILE, ReportConfig, ReportOptions, ScaleOptions, options
+from .options import FIGURES, PARTS, REPORT_FILE, ReportConfig, ScaleOptions
 from .parts import Report, Section
 from .render import TITLES, render
 from .util import machine_info
 
+if TYPE_CHECKING:
+    from ...configs import Config
+
 log = logging.getLogger(__name__)
 
 
-def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
+def run(config: Config, output_dir: str | Path) -> dict[str, Any]:
     """Run every part, write ``REPORT.md``, ``report.json`` and ``figures/`` into ``output_dir``."""
     t0 = time.perf_counter()
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
-    opts = options(cfg.evaluate, cfg.get("report") if "report" in cfg else None)
     machine = machine_info()
-    rep = Report(cfg, output_dir, opts)
+    rep = Report(config, output_dir)
+    opts = rep.opts
     sections = [
         rep.run_part(name, TITLES[name], getattr(rep, name))
         for name in PARTS
-        if name in opts.report.parts
+        if name in rep.scale.parts
     ]
     wall = time.perf_counter() - t0
     text = render(rep, sections, machine, wall)
     atomic_write_text(text, output_dir / REPORT_FILE)
     reuse = [r if isinstance(r, dict) else r.to_dict() for r in rep.reuses]
     result = {
-        "scale": asdict(opts.report),
+        "scale": asdict(rep.scale),
         "machine": machine,
         "wall_s": wall,
         "sections": {
@@ -100,10 +101,8 @@ def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
 
 __all__ = [
     "ReportConfig",
-    "ReportOptions",
     "ScaleOptions",
     "Section",
     "machine_info",
-    "options",
     "run",
 ]

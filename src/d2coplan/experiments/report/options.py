@@ -1,13 +1,24 @@
-"""The report's options: the scale (``conf/report/<scale>.yaml``) and ``conf/evaluate/report.yaml``."""
+"""The report's options: the scale (``conf/report/<scale>.yaml``) and ``conf/evaluate/report.yaml``,
+and the typed configs of its parts.
+
+A scale's ``world`` / ``planner`` / ``data`` / ``train`` dicts are applied to the run's typed
+config with :func:`d2coplan.hydra_config.patched` (Hydra's merge rules, checked against each
+schema); the options of the experiments a part runs are their group's option composed through
+Hydra (:func:`group_option`) with the scale's dict applied the same way.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from omegaconf import DictConfig, OmegaConf
+from ...hydra_config import compose_config, patched
 
-from ...hydra_config import check_keys, compose, plain_dict
+if TYPE_CHECKING:
+    from ...configs import Config
+    from ..generalization import GeneralizationOptions
+    from ..scaling import ScalingConfig
 
 PARTS = ("scaling", "table1", "table2", "dmp")
 REPORT_FILE = "REPORT.md"
@@ -20,13 +31,13 @@ class ScaleOptions:
 
     scale: str = "cpu"  # name shown in the report
     note: str = ""  # one line on what this scale is for
-    device: str | None = None  # overrides cfg.device (null: keep it)
-    world: dict = field(default_factory=dict)  # merged onto cfg.world for every part
-    planner: dict = field(default_factory=dict)  # merged onto cfg.planner
-    data: dict = field(default_factory=dict)  # merged onto cfg.data (training scenes)
-    train: dict = field(default_factory=dict)  # merged onto cfg.train (training schedule)
+    device: str | None = None  # replaces the run's device (null: keep it)
+    world: dict = field(default_factory=dict)  # applied to the run's world for every part
+    planner: dict = field(default_factory=dict)  # applied to the run's planner
+    data: dict = field(default_factory=dict)  # applied to the run's data (training scenes)
+    train: dict = field(default_factory=dict)  # applied to the run's train (schedule)
     train_n_robots: int = 20  # team size of the planner used by scaling, Table II and DMP
-    scaling: dict = field(default_factory=dict)  # merged onto conf/evaluate/scaling.yaml
+    scaling: dict = field(default_factory=dict)  # applied to conf/evaluate/scaling.yaml
     generalization: dict = field(default_factory=dict)  # trials, batch_size, seed, baselines
     table1: dict = field(default_factory=lambda: {"train": [10, 20, 30], "test": [10, 20, 30]})
     table2: dict = field(default_factory=lambda: {"train": 0.15, "test": [0.05, 0.15, 0.25, 0.5]})
@@ -40,17 +51,6 @@ class ScaleOptions:
 
 
 @dataclass
-class ReportOptions:
-    """``evaluate`` node of ``conf/experiment/report.yaml``."""
-
-    kind: str = "report"
-    report: ScaleOptions = field(default_factory=ScaleOptions)
-    title: str = "D2CoPlan reproduction report"
-    docs_dir: str | None = None  # also copy REPORT.md + figures/ here (relative: launch dir)
-    cache_dir: str | None = None  # checkpoint cache root (null: data.cache_dir)
-
-
-@dataclass
 class ReportConfig:
     """``conf/evaluate/report.yaml`` (the scale is the top-level ``report`` group)."""
 
@@ -60,39 +60,38 @@ class ReportConfig:
     cache_dir: str | None = None  # checkpoint cache root (null: data.cache_dir)
 
 
-def options(node: Any, report: Any = None) -> ReportOptions:
-    """:class:`ReportOptions` from the ``evaluate`` node and the top-level ``report`` scale node
-    (unknown keys raise, naming them)."""
-    d = plain_dict(node)
-    check_keys(d, ReportOptions, "evaluate")
-    scale = dict(d.pop("report", None) or {})
-    if report is not None:
-        scale = plain_dict(report)
-    check_keys(scale, ScaleOptions, "report")
-    return ReportOptions(report=ScaleOptions(**scale), **d)
+def base_config(config: Config, scale: ScaleOptions) -> Config:
+    """``config`` with the scale's world / planner / data / train applied, its device and
+    ``train_n_robots``, no checkpoint and no ``evaluate`` options (each part sets its own)."""
+    planner = patched(config.planner, scale.planner, "report.planner")
+    data = patched(config.data, scale.data, "report.data")
+    return dataclasses.replace(
+        config,
+        world=patched(config.world, scale.world, "report.world"),
+        planner=dataclasses.replace(planner, checkpoint=None),
+        data=dataclasses.replace(data, n_robots=int(scale.train_n_robots)),
+        train=patched(config.train, scale.train, "report.train"),
+        device=config.device if scale.device is None else scale.device,
+        evaluate=None,
+    )
 
 
-def _copy(cfg: Any) -> DictConfig:
-    node = cfg if isinstance(cfg, DictConfig) else OmegaConf.create(cfg)
-    out = OmegaConf.create(OmegaConf.to_container(node, resolve=True))
-    OmegaConf.set_struct(out, False)
-    return out
+def group_option(group: str, option: str) -> Any:
+    """The typed option ``option`` of ``group`` (``conf/<group>/<option>.yaml``, composed by Hydra)."""
+    return getattr(compose_config([f"{group}={option}"]), group)
 
 
-def base_config(cfg: DictConfig, scale: ScaleOptions) -> DictConfig:
-    """``cfg`` with the scale's world / planner / data / train merged in (no checkpoint)."""
-    base = _copy(cfg)
-    for key in ("world", "planner", "data", "train"):
-        base[key] = OmegaConf.merge(base[key], getattr(scale, key))
-    base.planner.checkpoint = None
-    if scale.device is not None:
-        base.device = scale.device
-    base.data.n_robots = int(scale.train_n_robots)
-    base.evaluate = {}
-    return base
+def scaling_options(scale: ScaleOptions) -> ScalingConfig:
+    """``conf/evaluate/scaling.yaml`` with the scale's ``scaling`` dict applied."""
+    return patched(group_option("evaluate", "scaling"), scale.scaling, "report.scaling")
 
 
-def _group_node(group: str, option: str) -> dict:
-    """Option ``option`` of ``group`` as composed by Hydra (interpolations left unresolved)."""
-    composed = compose([f"{group}={option}"])
-    return OmegaConf.to_container(composed[group], resolve=False)  # type: ignore[return-value]
+def generalization_options(
+    scale: ScaleOptions, axis: str, test: list, cache_dir: str | None
+) -> GeneralizationOptions:
+    """Tables I/II options: the scale's ``generalization`` dict with ``axis``, ``test`` and the
+    cache (unknown keys raise, naming them)."""
+    from ..generalization import GeneralizationOptions
+
+    patch = {**scale.generalization, "axis": axis, "test": list(test), "cache_dir": cache_dir}
+    return patched(GeneralizationOptions(), patch, "report.generalization")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import shutil
@@ -10,13 +11,23 @@ import traceback
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from omegaconf import DictConfig, OmegaConf
-
-from ...hydra_config import check_keys, world_config
-from .options import FIGURES, ReportOptions, _copy, _group_node, base_config
+from ...hydra_config import patched
+from ...pipeline import world_of
+from .options import (
+    FIGURES,
+    ReportConfig,
+    ScaleOptions,
+    base_config,
+    generalization_options,
+    group_option,
+    scaling_options,
+)
 from .util import machine_info, strip_cache_dirs, yes_no
+
+if TYPE_CHECKING:
+    from ...configs import Config
 
 log = logging.getLogger(__name__)
 
@@ -35,19 +46,26 @@ class Section:
     reuse: list[dict[str, Any]] = field(default_factory=list)
 
 
+def with_checkpoint(config: Config, checkpoint: Any, **groups: Any) -> Config:
+    """``config`` with ``planner.checkpoint`` set and the given groups (``evaluate=...``) replaced."""
+    planner = dataclasses.replace(config.planner, checkpoint=str(checkpoint))
+    return dataclasses.replace(config, planner=planner, **groups)
+
+
 class Report:
     """Runs the parts and collects their sections (``run`` is the entry point)."""
 
-    def __init__(self, cfg: DictConfig, output_dir: Path, opts: ReportOptions) -> None:
-        self.cfg, self.out, self.opts = cfg, output_dir, opts
-        self.scale = opts.report
-        self.base = base_config(cfg, self.scale)
+    def __init__(self, config: Config, output_dir: Path) -> None:
+        self.config, self.out = config, output_dir
+        self.opts: ReportConfig = config.evaluate
+        self.scale: ScaleOptions = config.report if config.report is not None else ScaleOptions()
+        self.base = base_config(config, self.scale)
         self.fig_dir = output_dir / FIGURES
         self.fig_dir.mkdir(parents=True, exist_ok=True)
         self.reuses: list[Any] = []
         from ...reuse import cache_root
 
-        self.cache_root = cache_root(self.base, opts.cache_dir)
+        self.cache_root = cache_root(self.base, self.opts.cache_dir)
 
     # -- helpers ----------------------------------------------------------------------------
 
@@ -55,12 +73,7 @@ class Report:
         """Train or reuse the planner of the base config at ``n_robots`` / ``density``."""
         from ...reuse import train_or_reuse
 
-        c = _copy(self.base)
-        if n_robots is not None:
-            c.data.n_robots = int(n_robots)
-        if density is not None:
-            c.world.density = float(density)
-        r = train_or_reuse(c, cache_dir=self.opts.cache_dir)
+        r = train_or_reuse(self.at(n_robots, density), cache_dir=self.opts.cache_dir)
         log.info("%s", r.describe())
         self.reuses.append(r)
         return r
@@ -71,13 +84,17 @@ class Report:
         shutil.copyfile(src, dst)
         return f"{FIGURES}/{name}"
 
-    def _gen_options(self, axis: str, test: list) -> Any:
-        from ..generalization import GeneralizationOptions
+    def at(self, n_robots: int | None = None, density: float | None = None) -> Config:
+        """The base config with the training team size and/or target density replaced."""
+        c = self.base
+        if n_robots is not None:
+            c = dataclasses.replace(c, data=dataclasses.replace(c.data, n_robots=int(n_robots)))
+        if density is not None:
+            c = dataclasses.replace(c, world=dataclasses.replace(c.world, density=float(density)))
+        return c
 
-        g = dict(self.scale.generalization)
-        check_keys(g, GeneralizationOptions, "report.generalization")
-        g.update(axis=axis, test=list(test), cache_dir=self.opts.cache_dir)
-        return GeneralizationOptions(**g)
+    def _gen_options(self, axis: str, test: list) -> Any:
+        return generalization_options(self.scale, axis, test, self.opts.cache_dir)
 
     # -- parts ------------------------------------------------------------------------------
 
@@ -87,15 +104,14 @@ class Report:
 
         r = self.planner(self.scale.train_n_robots)
         sec.reuse.append(r.to_dict())
-        c = _copy(self.base)
-        c.evaluate = OmegaConf.merge(_group_node("evaluate", "scaling"), self.scale.scaling)
-        c.planner.checkpoint = str(r.checkpoint)
-        res = scaling.run(c, self.out / "scaling")
+        ev = scaling_options(self.scale)
+        res = scaling.run(
+            with_checkpoint(self.base, r.checkpoint, evaluate=ev), self.out / "scaling"
+        )
         rows = res["rows"]
         sec.numbers = {"rows": rows, "checkpoint": str(r.checkpoint)}
         by = {(x["n_robots"], x["planner"]): x for x in rows}
         ns = sorted({x["n_robots"] for x in rows})
-        ev = c.evaluate
         lines = [
             f"D2CoPlan trained on {self.scale.train_n_robots} robots; {ev.trials} test scenes per "
             f"team size (paper: 1000), runtime = median over {ev.timing_trials} single decisions, "
@@ -165,12 +181,8 @@ class Report:
         opts = self._gen_options(axis, test)
         rows = []
         for value in train:
-            c = _copy(self.base)
-            if axis == "n_robots":
-                c.data.n_robots = int(value)
-            else:
-                c.world.density = float(value)
-            c.evaluate = asdict(opts)
+            c = self.at(n_robots=value) if axis == "n_robots" else self.at(density=value)
+            c = dataclasses.replace(c, evaluate=opts)
             row = evaluate_row(c, self.out / key / f"train_{value}", opts)
             rows.append(row)
             sec.reuse.append(row["reuse"])
@@ -212,21 +224,25 @@ class Report:
             return
         planner = self.planner(self.scale.train_n_robots)
         sec.reuse.append(planner.to_dict())
-        c = _copy(self.base)
-        c.mapper = _group_node("mapper", "dmp")
-        c.regime = _group_node("regime", "frozen")
-        c.evaluate = OmegaConf.merge(_group_node("evaluate", "dmp"), d.get("evaluate") or {})
-        c.planner.checkpoint = str(planner.checkpoint)
+        ev = patched(group_option("evaluate", "dmp"), d.get("evaluate"), "report.dmp.evaluate")
+        regime = group_option("regime", "frozen")
+        c = with_checkpoint(
+            self.base,
+            planner.checkpoint,
+            mapper=group_option("mapper", "dmp"),
+            regime=regime,
+            evaluate=ev,
+        )
         regimes = {
-            name: _group_node("regime", name) for name in c.evaluate.regimes
-        }  # their text is part of the key: an edited regime file is a new experiment
+            name: asdict(group_option("regime", name)) for name in ev.regimes
+        }  # their values are part of the key: an edited regime file is a new experiment
         payload = {
-            "world": world_config(c.world).to_dict(),
-            "mapper": OmegaConf.to_container(c.mapper, resolve=True),
+            "world": world_of(c.world).to_dict(),
+            "mapper": asdict(c.mapper),
             "planner": planner.key,
-            "evaluate": OmegaConf.to_container(c.evaluate, resolve=True),
+            "evaluate": asdict(ev),
             "regimes": regimes,
-            "train": {k: c.train.get(k) for k in ("resume",)},
+            "train": {"resume": c.train.resume},
             "seed": int(c.seed),
         }
         payload = strip_cache_dirs(payload)
@@ -251,8 +267,7 @@ class Report:
         order = sorted(cov, key=lambda k: -(cov[k] or 0))
         fig6 = res.get("fig6", {})
         sec.numbers = {"fig6": fig6, "dmp_d2coplan_by_regime": cov}
-        ev = c.evaluate
-        data = ev.get("data") or c.regime.data
+        data = ev.data or asdict(regime.data)
         lines = [
             f"Moving targets; {data.get('n_scenes')} episodes of {data.get('n_robots')} robots "
             f"(60/20/20 split); regimes {list(ev.regimes)}; the pre-trained planner of separate and "

@@ -7,9 +7,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from omegaconf import OmegaConf
-
-from .options import _group_node
+from .options import scaling_options
 from .parts import Report, Section
 
 TITLES = {
@@ -23,7 +21,7 @@ TITLES = {
 def _scale_table(rep: Report, sections: list[Section]) -> str:
     b, s = rep.base, rep.scale
     g = rep._gen_options("n_robots", [1])
-    sc = OmegaConf.merge(_group_node("evaluate", "scaling"), s.scaling)
+    sc = scaling_options(s)
     dmp_eval = dict(s.dmp.get("evaluate") or {})
     dmp_data = dmp_eval.get("data") or {}
     rows = [
