@@ -2,16 +2,19 @@
 
 The entry points compose a config with Hydra and hand it here; :func:`load` turns it into the
 typed :class:`~d2coplan.configs.Config` (every group's dataclass, validated), which is what the
-library takes. :func:`compose` composes configs from Python (the report's parts, tests, notebooks)
-through Hydra's compose API.
+library takes. :func:`compose` composes configs from Python through Hydra's compose API and
+:func:`compose_config` types the result; :func:`patched` applies a nested mapping (a report scale,
+an experiment's per-regime overrides) to a typed object with Hydra's merge rules. Below this module
+no code sees a ``DictConfig``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import importlib
+import re
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
@@ -66,29 +69,15 @@ def load(cfg: DictConfig) -> Config:
     return obj
 
 
-def to_object(node: Any) -> Any:
-    """A typed object of any config node (a DictConfig with a schema, or plain data as is)."""
-    if isinstance(node, DictConfig):
-        return OmegaConf.to_object(node)
-    return node
-
-
-def plain_dict(node: Any) -> dict:
-    """A config node (DictConfig, dataclass, mapping or None) as a plain, resolved ``dict``."""
-    if node is None:
-        return {}
-    if isinstance(node, DictConfig):
-        return OmegaConf.to_container(node, resolve=True)  # type: ignore[return-value]
-    if dataclasses.is_dataclass(node):
-        return dataclasses.asdict(node)
-    return dict(node)
-
-
 def world_config(node: Any) -> WorldConfig:
     """:class:`WorldConfig` from a ``world`` node or plain dict (unknown keys raise)."""
     if isinstance(node, WorldConfig):
         return node
-    return WorldConfig.from_dict(plain_dict(node))
+    if isinstance(node, DictConfig):
+        return WorldConfig.from_dict(OmegaConf.to_container(node, resolve=True))  # type: ignore[arg-type]
+    if dataclasses.is_dataclass(node):
+        return WorldConfig.from_dict(dataclasses.asdict(node))  # type: ignore[arg-type]
+    return WorldConfig.from_dict(dict(node))
 
 
 def compose(overrides: Sequence[str] = (), config_name: str = "config") -> DictConfig:
@@ -120,49 +109,104 @@ def check_planner(cfg: Config, learned: bool) -> None:
         )
 
 
-def check_keys(d: dict, cls: type, where: str) -> None:
-    """Raise ``ValueError`` naming ``where.key`` for every key of ``d`` that dataclass ``cls`` lacks."""
-    known = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(d) - known)
-    if unknown:
-        raise ValueError(
-            f"unknown key(s) {[f'{where}.{k}' for k in unknown]}; allowed: {sorted(known)}"
-        )
-
-
 def typed(node: Any, schema: type) -> Any:
     """``node`` merged onto ``schema`` and built as that dataclass (ill-typed or unknown keys raise)."""
     base = OmegaConf.structured(schema)
     if node is not None:
-        base = OmegaConf.merge(base, node if isinstance(node, DictConfig) else plain_dict(node))
+        if not isinstance(node, DictConfig):
+            node = dataclasses.asdict(node) if dataclasses.is_dataclass(node) else dict(node)
+        base = OmegaConf.merge(base, node)
     return OmegaConf.to_object(base)
 
 
-def parts(cfg: Any) -> dict[str, Any]:
-    """Typed ``world``, ``planner``, ``data``, ``train``, ``seed``, ``device`` of any full config node
-    (composed, or a plain copy such as the report's), each checked against its schema."""
-    from .configs import DataSchema
-    from .planners.base import D2CoPlanSchema
-    from .training import TrainConfig
-
-    return {
-        "world": world_config(cfg.world),
-        "planner": typed(cfg.planner, D2CoPlanSchema),
-        "data": typed(cfg.data, DataSchema),
-        "train": typed(cfg.train, TrainConfig),
-        "seed": int(cfg.get("seed", 0)),
-        "device": str(cfg.get("device", "cpu")),
-    }
+def compose_config(overrides: Sequence[str] = ()) -> Config:
+    """The typed :class:`Config` of ``conf/config.yaml`` composed with ``overrides`` (Hydra's compose
+    API, then :func:`load`): how library code builds a derived config, e.g. a group's option."""
+    return load(compose(overrides))
 
 
-def train_from_cfg(cfg: Any, output_dir: Any) -> dict[str, Any]:
-    """:func:`d2coplan.pipeline.train_planner` on a config node (used by the experiments)."""
-    from .pipeline import train_planner
+_BARE = re.compile(r"[\w./\-+:@]+")
 
-    p = parts(cfg)
-    return train_planner(
-        p["world"], p["planner"], p["data"], p["train"], output_dir, p["seed"], p["device"]
-    )
+def override(key: str, value: Any) -> str:
+    """A Hydra command-line override ``key=value`` (``None`` as ``null``; other strings quoted
+    unless they are plain words or paths)."""
+    if value is None:
+        text = "null"
+    elif isinstance(value, bool):
+        text = str(value).lower()
+    elif isinstance(value, str) and not _BARE.fullmatch(value):
+        text = "'" + value.replace("\\", "\\\\").replace("'", "\\'") + "'"
+    else:
+        text = str(value)
+    return f"{key}={text}"
+
+
+def _schema_of_target(target: str) -> type | None:
+    """The one ConfigStore schema whose ``_target_`` default is ``target`` (``None``: none or many)."""
+    from .configs import schemas
+
+    found = set()
+    for cls in schemas().values():
+        for f in dataclasses.fields(cls):
+            if f.name == "_target_" and f.default == target:
+                found.add(cls)
+    return found.pop() if len(found) == 1 else None
+
+
+def _retarget(obj: Any, patch: Mapping[str, Any]) -> Any:
+    """``obj`` rebuilt as the schema of the ``_target_`` that ``patch`` names (its fields that the
+    new schema has are kept), recursively; ``obj`` itself when the target does not change."""
+    target = patch.get("_target_")
+    if target is not None and target != getattr(obj, "_target_", target):
+        cls = _schema_of_target(str(target))
+        if cls is not None and cls is not type(obj):
+            kept = {
+                f.name: getattr(obj, f.name)
+                for f in dataclasses.fields(cls)
+                if f.init and f.name != "_target_" and hasattr(obj, f.name)
+            }
+            obj = cls(**kept)
+    changes = {}
+    for key, sub in patch.items():
+        value = getattr(obj, key, None)
+        if dataclasses.is_dataclass(value) and isinstance(sub, Mapping):
+            new = _retarget(value, sub)
+            if new is not value:
+                changes[key] = new
+    return dataclasses.replace(obj, **changes) if changes else obj
+
+
+def _check_patch_keys(obj: Any, patch: Mapping[str, Any], where: str) -> None:
+    """Raise ``ValueError`` naming every key of ``patch`` (at any depth) that ``obj`` lacks."""
+    known = {f.name for f in dataclasses.fields(obj)}
+    unknown = sorted(set(patch) - known)
+    if unknown:
+        raise ValueError(f"unknown {where or 'config'} key(s) {unknown}; allowed: {sorted(known)}")
+    for key, sub in patch.items():
+        value = getattr(obj, key)
+        if dataclasses.is_dataclass(value) and isinstance(sub, Mapping):
+            _check_patch_keys(value, sub, f"{where}.{key}" if where else key)
+
+
+def patched(obj: Any, patch: Mapping[str, Any] | None, where: str = "") -> Any:
+    """A copy of the config dataclass ``obj`` with the nested mapping ``patch`` merged in, as Hydra
+    merges a YAML onto its schema: values are type-checked and converted, the dataclasses' own
+    checks run again, a ``_target_`` of another registered schema switches to that schema, and an
+    unknown key raises ``ValueError`` naming ``where.key`` (``where``: the dotted path of ``obj`` in
+    the run's config, empty for the whole :class:`Config`). ``obj`` itself when ``patch`` is empty."""
+    if not patch:
+        return obj
+    if not dataclasses.is_dataclass(obj) or isinstance(obj, type):
+        raise TypeError(
+            f"{where or 'config'}: expected a config dataclass, got {type(obj).__name__}"
+        )
+    obj = _retarget(obj, patch)
+    _check_patch_keys(obj, patch, where)
+    try:
+        merged = OmegaConf.merge(OmegaConf.structured(obj), dict(patch))
+        return OmegaConf.to_object(merged)
+    except OmegaConfBaseException as err:
+        raise ValueError(f"invalid {where or 'config'}: {err}") from None
 
 
 def check_checkpoint(cfg: Config) -> None:
