@@ -86,20 +86,24 @@ def test_episode_history_shapes_contents_and_next_step() -> None:
     gen = torch.Generator().manual_seed(5)
     ep = sample_episodes(CFG, 4, 6, gen)
     h = CFG.history
-    assert ep.occupancy.shape == (4, h + 1, 40, 40)
+    assert ep.counts.shape == (4, h + 1, 40, 40) and ep.counts.dtype == torch.uint8
+    assert torch.equal(ep.occupancy, ep.counts > 0)
     hist = ep.history(CFG)
     assert hist.shape == (4, 6, h, 40, 40) and hist.dtype == torch.float32
     win = local_map_masks(CFG, ep.robots)
     for t in range(h):
-        # channel t = the robot's own window of the occupancy at step t, nothing outside it
-        assert torch.equal(hist[:, :, t].bool(), win & ep.occupancy[:, None, t])
+        # channel t = the robot's own window of the counts at step t, nothing outside it
+        assert torch.equal(hist[:, :, t], (win * ep.counts[:, None, t]).float())
     assert not hist.bool()[~win[:, :, None].expand_as(hist)].any()
+    assert hist.max() > 1  # some observed cell holds several targets
     nxt = ep.next_scenes
-    assert torch.equal(nxt.targets, ep.occupancy[:, h]) and torch.equal(nxt.robots, ep.robots)
-    # targets actually move, and the number of occupied cells never grows
+    assert torch.equal(nxt.targets, ep.counts[:, h]) and torch.equal(nxt.robots, ep.robots)
+    # targets actually move; occupied cells never grow and no target is lost
     assert not torch.equal(ep.occupancy[:, 0], ep.occupancy[:, h])
-    counts = ep.occupancy.flatten(2).sum(-1)
-    assert (counts[:, 1:] <= counts[:, :1]).all()
+    occupied = ep.occupancy.flatten(2).sum(-1)
+    assert (occupied[:, 1:] <= occupied[:, :1]).all()
+    total = ep.counts.flatten(2).sum(-1)
+    assert (total == total[:, :1]).all()
 
 
 def test_episode_is_the_scene_moved_with_its_velocities() -> None:
@@ -110,23 +114,23 @@ def test_episode_is_the_scene_moved_with_its_velocities() -> None:
     vel = sample_velocities(CFG, 3, pos.shape[1], gen)
     assert torch.equal(ep.occupancy[:, 0], scenes.targets)
     for b in range(3):
-        want = torch.zeros(CFG.grid, CFG.grid, dtype=torch.bool)
+        want = torch.zeros(CFG.grid, CFG.grid, dtype=torch.uint8)
         for t in range(int(valid[b].sum())):
             r, c = int(pos[b, t, 0]), int(pos[b, t, 1])
             vr, vc = int(vel[b, t, 0]), int(vel[b, t, 1])
             for _ in range(CFG.history):
                 r, vr = _brute_force_step(r, vr, CFG.grid)
                 c, vc = _brute_force_step(c, vc, CFG.grid)
-            want[r, c] = True
-        assert torch.equal(ep.occupancy[b, -1], want)
+            want[r, c] += 1
+        assert torch.equal(ep.counts[b, -1], want)
 
 
 def test_episodes_reproducible() -> None:
     a = sample_episodes(CFG, 3, 4, torch.Generator().manual_seed(2))
     b = sample_episodes(CFG, 3, 4, torch.Generator().manual_seed(2))
     c = sample_episodes(CFG, 3, 4, torch.Generator().manual_seed(3))
-    assert torch.equal(a.occupancy, b.occupancy) and torch.equal(a.robots, b.robots)
-    assert not torch.equal(a.occupancy, c.occupancy)
+    assert torch.equal(a.counts, b.counts) and torch.equal(a.robots, b.robots)
+    assert not torch.equal(a.counts, c.counts)
 
 
 def test_moving_dataset_cache_labels_and_batches(tmp_path: Path, caplog) -> None:
@@ -134,13 +138,13 @@ def test_moving_dataset_cache_labels_and_batches(tmp_path: Path, caplog) -> None
         CFG, 10, 4, seed=1, cache_dir=tmp_path, chunk=4, progress=False
     )
     assert not hit and path.is_file()
-    assert ds.occupancy.dtype == torch.uint8 and ds.occupancy.shape[:2] == (10, CFG.history + 1)
+    assert ds.counts.dtype == torch.uint8 and ds.counts.shape == (10, CFG.history + 1, 40, 40)
     ep = ds.episodes()
     assert torch.equal(ds.actions(), Expert(CFG)(ep.next_scenes))  # labels on the next-step truth
     ds2, _, hit2 = load_or_generate_moving(
         CFG, 10, 4, seed=1, cache_dir=tmp_path, chunk=4, progress=False
     )
-    assert hit2 and torch.equal(ds2.occupancy, ds.occupancy)
+    assert hit2 and torch.equal(ds2.counts, ds.counts)
     # corrupt one byte of the payload: detected and regenerated
     blob = torch.load(path, weights_only=True)
     labels = blob["tensors"]["labels"]
@@ -154,7 +158,9 @@ def test_moving_dataset_cache_labels_and_batches(tmp_path: Path, caplog) -> None
     b = next(ds.batches(torch.arange(3), batch_size=3))
     n = 3 * 4
     assert b.x.shape == (n, CFG.history, 40, 40) and b.target_map.shape == (n, 1, 40, 40)
-    assert torch.equal(b.target_map[:, 0], local_maps(CFG, ep[:3].next_scenes).reshape(n, 40, 40))
+    truth = local_maps(CFG, ep[:3].next_scenes).reshape(n, 1, 40, 40)  # counts
+    assert torch.equal(b.truth_map, truth) and torch.equal(b.target_map, (truth > 0).float())
+    assert b.truth_map.max() > 1  # the planner's truth counts, the DMP's target is occupancy
     assert torch.equal(b.y, ds.actions(torch.arange(3)).reshape(-1))
     assert b.window.dtype == torch.bool and not b.x.bool()[~b.window.expand_as(b.x)].any()
 

@@ -19,6 +19,8 @@ from .geometry import (
 from .graph import adjacency, graph_shift, shift_operator, to_edge_index
 from .motion import (
     Episodes,
+    count_dtype,
+    max_targets_per_cell,
     move_targets,
     observation_history,
     reflect,
@@ -31,6 +33,7 @@ from .motion import (
 from .scenes import (
     Scenes,
     check_scenes,
+    check_targets,
     mixture_density,
     mixture_weights,
     sample_robots,
@@ -40,6 +43,8 @@ from .scenes import (
 
 __all__ = [
     "Episodes",
+    "count_dtype",
+    "max_targets_per_cell",
     "move_targets",
     "observation_history",
     "reflect",
@@ -57,6 +62,7 @@ __all__ = [
     "box_mask",
     "check_actions",
     "check_scenes",
+    "check_targets",
     "chosen_footprints",
     "coverage",
     "coverage_mask",

@@ -91,9 +91,12 @@ def coverage_mask(config: WorldConfig, scenes: Scenes, actions: torch.Tensor) ->
 
 
 def coverage(config: WorldConfig, scenes: Scenes, actions: torch.Tensor) -> torch.Tensor:
-    """Targets inside the union of the chosen footprints (overlap counts once): long ``[B]``."""
+    """Targets inside the union of the chosen footprints (overlap counts once): long ``[B]``.
+
+    With count targets a cell holding k targets adds k; bool occupancy is one target per cell.
+    """
     mask = coverage_mask(config, scenes, actions)
-    return (mask & scenes.targets).flatten(1).sum(1)
+    return (mask * scenes.targets).flatten(1).sum(1, dtype=torch.long)
 
 
 def local_map_masks(config: WorldConfig, robots: Scenes | torch.Tensor) -> torch.Tensor:
@@ -107,6 +110,7 @@ def local_map_masks(config: WorldConfig, robots: Scenes | torch.Tensor) -> torch
 
 
 def local_maps(config: WorldConfig, scenes: Scenes) -> torch.Tensor:
-    """Robot i's local coverage map, the targets inside its plus-shaped window: float ``[B, N, G, G]``."""
+    """Robot i's local coverage map, the targets inside its plus-shaped window: float ``[B, N, G, G]``
+    (0/1 for bool occupancy, the number of targets per cell for count targets)."""
     check_scenes(config, scenes)
-    return (local_map_masks(config, scenes.robots) & scenes.targets[:, None]).float()
+    return (local_map_masks(config, scenes.robots) * scenes.targets[:, None]).float()

@@ -13,7 +13,8 @@ class Scenes:
     """A batch of B coverage scenes on one G x G grid with N robots each.
 
     Fields:
-        targets: bool ``[B, G, G]``, one target per occupied cell.
+        targets: ``[B, G, G]``, bool occupancy (one target per occupied cell: static scenes) or
+            integer counts >= 0 (uint8/int16/int32/long: targets per cell, moving targets).
         robots: long ``[B, N, 2]``, each robot's ``(row, col)`` cell.
     """
 
@@ -24,8 +25,7 @@ class Scenes:
         t, r = self.targets, self.robots
         if t.dim() != len(self.batch_size) + 2 or t.shape[-1] != t.shape[-2]:
             raise ValueError(f"targets must be [B, G, G], got shape {tuple(t.shape)}")
-        if t.dtype != torch.bool:
-            raise TypeError(f"targets must be torch.bool, got {t.dtype}")
+        check_targets(t)
         if r.dim() != len(self.batch_size) + 2 or r.shape[-1] != 2:
             raise ValueError(f"robots must be [B, N, 2] (row, col), got shape {tuple(r.shape)}")
         if r.dtype != torch.long:
@@ -44,6 +44,28 @@ class Scenes:
     def n_robots(self) -> int:
         """Robots per scene N."""
         return self.robots.shape[-2]
+
+
+#: Integer dtypes a target-count map may have (bool is occupancy: one target per cell).
+COUNT_DTYPES = (torch.uint8, torch.int16, torch.int32, torch.int64)
+
+
+def check_targets(targets: torch.Tensor) -> None:
+    """Raise unless ``targets`` is bool occupancy or non-negative integer counts (any shape);
+    costs one min over count maps, nothing for bool."""
+    if not isinstance(targets, torch.Tensor):
+        raise TypeError(f"targets must be a torch.Tensor, got {type(targets).__name__}")
+    if targets.dtype == torch.bool:
+        return
+    if targets.dtype not in COUNT_DTYPES:
+        raise TypeError(
+            f"targets must be torch.bool occupancy or integer counts "
+            f"(uint8/int16/int32/int64), got {targets.dtype}"
+        )
+    if targets.dtype != torch.uint8 and targets.numel() and int(targets.min()) < 0:
+        raise ValueError(
+            f"target counts must be >= 0, got {int(targets.min())} (a cell holds k >= 0 targets)"
+        )
 
 
 def check_robots(grid: int, robots: torch.Tensor, dtype: torch.dtype | None = torch.long) -> None:
@@ -67,15 +89,14 @@ def check_robots(grid: int, robots: torch.Tensor, dtype: torch.dtype | None = to
 
 
 def check_scenes(config: WorldConfig, scenes: Scenes) -> None:
-    """Raise ``ValueError``/``TypeError`` unless ``scenes`` fit ``config``: same grid, bool targets
-    ``[B, G, G]``, long robots ``[B, N, 2]`` on the grid.
+    """Raise ``ValueError``/``TypeError`` unless ``scenes`` fit ``config``: same grid, targets
+    ``[B, G, G]`` (bool occupancy or counts >= 0), long robots ``[B, N, 2]`` on the grid.
 
     Run where scenes are used, since a ``Scenes`` can be changed after construction (a field
     replaced, robots moved in place); it costs one min/max over the robots.
     """
     t = scenes.targets
-    if t.dtype != torch.bool:
-        raise TypeError(f"targets must be torch.bool, got {t.dtype}")
+    check_targets(t)
     if t.dim() < 2 or t.shape[-1] != t.shape[-2]:
         raise ValueError(f"targets must be [B, G, G], got shape {tuple(t.shape)}")
     if scenes.grid != config.grid:
