@@ -72,7 +72,7 @@ def greedy_assign(
     """Greedy max-coverage assignment of one box per active robot, batched over P problems.
 
     Args:
-        targets: bool ``[P, G, G]`` target occupancy of each problem.
+        targets: ``[P, G, G]`` targets of each problem: bool occupancy or integer counts.
         boxes: long ``[P, N, A, 4]`` inclusive candidate boxes ``(r0, r1, c0, c1)`` on the grid.
         active: bool ``[P, N]`` robots that take part (default all); others keep action 0.
         ego: long ``[P]``: stop a problem as soon as this robot is assigned (DG); default none.
@@ -172,8 +172,8 @@ def _cover_window(
     )[:, None, :]
     inbox = inbox.view(k, wr * wc)
     win = uncovered[flat_idx]
-    newly = win & inbox
-    uncovered[flat_idx] = win & ~inbox
+    newly = win * inbox  # bool or counts: the targets inside the pick
+    uncovered[flat_idx] = win * ~inbox
     # newly covered targets inside each candidate's intersection with the pick
     local = summed_area(newly.view(k, wr, wc))
     ir0 = torch.maximum(cands[..., 0], r0[:, None]) - a0[:, None]

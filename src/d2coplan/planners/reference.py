@@ -1,6 +1,7 @@
 """Straightforward loop versions of the planners and of coverage: the references tests compare to.
 
-Slow on purpose: plain Python over scenes, robots and actions, counting targets with numpy.
+Slow on purpose: plain Python over scenes, robots and actions, counting targets with numpy. Target
+maps are bool occupancy (one target per cell) or integer counts (a cell holding k targets adds k).
 """
 
 from __future__ import annotations
@@ -38,30 +39,30 @@ def box_cells(box: tuple[int, int, int, int], grid: int) -> np.ndarray:
 
 
 def coverage_ref(config: WorldConfig, targets: np.ndarray, robots: np.ndarray, actions) -> int:
-    """Targets in the union of the chosen boxes of one scene (brute force)."""
-    seen = np.zeros_like(targets, dtype=bool)
+    """Targets in the union of the chosen boxes of one scene (brute force; counts add up)."""
+    seen = np.zeros(targets.shape, dtype=bool)
     for (r, c), a in zip(robots.tolist(), list(actions), strict=True):
         seen |= box_cells(footprint_box(config, r, c, int(a)), config.grid)
-    return int((seen & targets).sum())
+    return int(targets.astype(np.int64)[seen].sum())
 
 
 def greedy_ref(
     config: WorldConfig, targets: np.ndarray, robots: np.ndarray, members: list[int]
 ) -> dict[int, int]:
     """Greedy over ``members`` of one scene, re-counting every candidate each round."""
-    uncovered = targets.copy()
+    uncovered = targets.astype(np.int64)  # targets per cell not yet covered
     todo, out = list(members), {}
     while todo:
         best = None
         for i in sorted(todo):
             for a in range(N_ACTIONS):
                 m = box_cells(footprint_box(config, *robots[i].tolist(), a), config.grid)
-                v = int((uncovered & m).sum())
+                v = int(uncovered[m].sum())
                 if best is None or v > best[0]:
                     best = (v, i, a)
         _, i, a = best
         out[i] = a
-        uncovered &= ~box_cells(footprint_box(config, *robots[i].tolist(), a), config.grid)
+        uncovered[box_cells(footprint_box(config, *robots[i].tolist(), a), config.grid)] = 0
         todo.remove(i)
     return out
 
