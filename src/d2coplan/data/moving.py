@@ -1,7 +1,9 @@
 """Moving-target datasets: episode samples + Expert labels on the next-step truth, cached compactly.
 
-Stored per episode: packed occupancy of every step ``t = 0 .. H`` (uint8 ``[S, H+1, ceil(G^2/8)]``),
-robots int16 ``[S, N, 2]`` and Expert labels int8 ``[S, N]`` computed on the occupancy at ``t = H``.
+Stored per episode: the target counts of every step ``t = 0 .. H`` (``[S, H+1, G, G]`` of
+:func:`~d2coplan.world.count_dtype`, uint8 at paper values: a cell holds k targets), robots int16
+``[S, N, 2]`` and Expert labels int8 ``[S, N]`` computed on the counts at ``t = H`` (SPEC: targets
+are counted). The DMP's training target stays occupancy (``counts > 0``).
 Robot histories ``[N, H, G, G]`` are rebuilt per batch, never stored. Caching mirrors
 :mod:`d2coplan.data.dataset`: a key over config, sizes, seed, chunking and format; a checksum over
 the payload; atomic writes; a missing, stale or corrupted file is regenerated.
@@ -17,11 +19,11 @@ from pathlib import Path
 import torch
 from torch_geometric.data import Batch
 
-from ..world import WorldConfig, local_map_masks
+from ..world import WorldConfig, count_dtype, local_map_masks
 from ..world.motion import Episodes, sample_episodes
 from .batch import graph_batch
 from .cache import check_sizes, digest_key, generate_chunks, load_or_build
-from .dataset import LabelledSplits, pack_targets, unpack_targets
+from .dataset import LabelledSplits
 
 
 def moving_config(config: WorldConfig) -> WorldConfig:
@@ -34,7 +36,7 @@ class MovingDataset(LabelledSplits):
     """Compact labelled episodes (see module docstring); ``labels`` are Expert actions at ``t = H``."""
 
     config: WorldConfig
-    occupancy: torch.Tensor  # uint8 [S, H+1, P]
+    counts: torch.Tensor  # count_dtype (uint8) [S, H+1, G, G]: targets per cell
     robots: torch.Tensor  # int16 [S, N, 2]
     labels: torch.Tensor  # int8 [S, N]
     seed: int = 0
@@ -43,11 +45,8 @@ class MovingDataset(LabelledSplits):
         """Materialise episodes ``index`` (all by default) as an :class:`Episodes` batch."""
         index = slice(None) if index is None else index
         robots = self.robots[index].long()
-        packed = self.occupancy[index]
-        s, h1 = packed.shape[:2]
-        occ = unpack_targets(packed.reshape(s * h1, -1), self.config.grid)
-        occ = occ.view(s, h1, self.config.grid, self.config.grid)
-        return Episodes(occupancy=occ, robots=robots, batch_size=[s])
+        counts = self.counts[index]
+        return Episodes(counts=counts, robots=robots, batch_size=[counts.shape[0]])
 
     def batch(self, index: torch.Tensor) -> Batch:
         """PyG batch of episodes ``index``; see :func:`episodes_to_batch` for the fields."""
@@ -59,17 +58,21 @@ def episodes_to_batch(
 ) -> Batch:
     """PyG batch of B episodes, n = B * N nodes.
 
-    Fields: ``x`` float ``[n, H, G, G]`` (observation history), ``target_map`` float ``[n, 1, G, G]``
-    (next-step local map, occupancy), ``window`` bool ``[n, 1, G, G]`` (each robot's plus window),
-    ``y [n]`` (Expert labels, when given) and the graph fields of :func:`graph_batch`.
+    Fields: ``x`` float ``[n, H, G, G]`` (observation history, target counts), ``target_map`` float
+    ``[n, 1, G, G]`` (next-step local map as occupancy 0/1: the DMP's training target),
+    ``truth_map`` float ``[n, 1, G, G]`` (next-step local map as counts: the planner's ground-truth
+    input), ``window`` bool ``[n, 1, G, G]`` (each robot's plus window), ``y [n]`` (Expert labels,
+    when given) and the graph fields of :func:`graph_batch`.
     """
     window = local_map_masks(config, episodes.robots)[:, :, None]  # [B, N, 1, G, G]
-    history = (window & episodes.occupancy[:, None, :-1]).float()
+    history = (window * episodes.counts[:, None, :-1]).float()
     batch = graph_batch(config, episodes.robots, history, labels)
     n = batch.x.shape[0]
     g = config.grid
     batch.window = window.reshape(n, 1, g, g)
-    batch.target_map = (window & episodes.occupancy[:, None, -1:]).reshape(n, 1, g, g).float()
+    truth = (window * episodes.counts[:, None, -1:]).reshape(n, 1, g, g).float()
+    batch.truth_map = truth
+    batch.target_map = (truth > 0).float()
     return batch
 
 
@@ -80,6 +83,7 @@ def moving_cache_key(
     return digest_key(
         {
             "kind": "moving",
+            "targets": "counts",  # was occupancy: files of that format are regenerated
             "world": moving_config(config).to_dict(),
             "n_scenes": n_scenes,
             "n_robots": n_robots,
@@ -106,12 +110,12 @@ def generate_moving(
     config = moving_config(config)
     expert = Expert(config)
 
+    dtype = count_dtype(config)  # holds every count of this world (no overflow possible)
+
     def make(m: int, g: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         ep = sample_episodes(config, m, n_robots, g)
-        labels = expert(ep.next_scenes)
-        h1 = ep.history_length + 1
-        packed = pack_targets(ep.occupancy.reshape(m * h1, config.grid, config.grid))
-        return packed.view(m, h1, -1), ep.robots.to(torch.int16), labels.to(torch.int8)
+        labels = expert(ep.next_scenes)  # Expert gains count targets
+        return ep.counts.to(dtype), ep.robots.to(torch.int16), labels.to(torch.int8)
 
     t, r, y = generate_chunks(
         n_scenes,
@@ -148,8 +152,8 @@ def load_or_generate_moving(
 
     def build(parts_dir: Path | None) -> dict[str, torch.Tensor]:
         ds = generate_moving(config, n_scenes, n_robots, seed, chunk, progress, parts_dir)
-        return {"occupancy": ds.occupancy, "robots": ds.robots, "labels": ds.labels}
+        return {"counts": ds.counts, "robots": ds.robots, "labels": ds.labels}
 
     name = f"moving-n{n_robots}-s{n_scenes}-seed{seed}-{key}.pt"
     t, path, hit = load_or_build(cache_dir, name, key, meta, build)
-    return MovingDataset(world, t["occupancy"], t["robots"], t["labels"], seed), path, hit
+    return MovingDataset(world, t["counts"], t["robots"], t["labels"], seed), path, hit

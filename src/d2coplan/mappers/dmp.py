@@ -1,9 +1,12 @@
 """The DMP mapper: the map predictor's next-step occupancy probability inside each robot's window.
 
 DMP + DG gets the believed targets: the union over robots of the cells whose predicted probability
-exceeds ``threshold`` inside the robot's own window. DG then runs on that union; since DG reads the
-neighbourhood's targets from one global map, a robot's greedy may also see a cell predicted only by
-a non-neighbour whose window overlaps a neighbour's footprint (a small leak, kept for DG's speed).
+exceeds ``threshold`` inside the robot's own window, as bool occupancy. The world counts targets
+(a cell may hold several) but the DMP predicts occupancy, as in the paper, so a believed cell counts
+as one target in DG's gains; coverage is still scored on the true counts. DG then runs on that
+union; since DG reads the neighbourhood's targets from one global map, a robot's greedy may also
+see a cell predicted only by a non-neighbour whose window overlaps a neighbour's footprint (a small
+leak, kept for DG's speed).
 """
 
 from __future__ import annotations
@@ -68,7 +71,8 @@ class DMPMapper:
 
     @torch.no_grad()
     def maps(self, episodes: Episodes) -> torch.Tensor:
-        """Occupied probability, zero outside each robot's window: float ``[B, N, 1, G, G]``."""
+        """Occupied probability, zero outside each robot's window: float ``[B, N, 1, G, G]``; the DMP
+        reads each robot's observed history of target counts."""
         b, n, g = episodes.batch_size[0], episodes.n_robots, self.config.grid
         hist = observation_history(self.config, episodes).reshape(b * n, -1, g, g)
         window = local_map_masks(self.config, episodes.robots).reshape(b * n, 1, g, g)
@@ -90,7 +94,8 @@ class DMPMapper:
         return torch.cat(out).view(b, n, 1, g, g)
 
     def belief(self, episodes: Episodes) -> Scenes:
-        """Believed targets: union over robots of ``maps > threshold`` (maps are zero outside windows)."""
+        """Believed targets, bool ``[B, G, G]``: union over robots of ``maps > threshold`` (maps are
+        zero outside windows); a believed cell counts as one target (the DMP predicts occupancy)."""
         believed = (self.maps(episodes)[:, :, 0] > self.threshold).any(dim=1)
         return Scenes(targets=believed, robots=episodes.robots, batch_size=episodes.batch_size)
 

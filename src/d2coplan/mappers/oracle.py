@@ -31,11 +31,11 @@ class OracleMapper:
         self.config = config
 
     def maps(self, episodes: Episodes) -> torch.Tensor:
-        """Next-step local maps (occupancy): float ``[B, N, 1, G, G]``."""
+        """Next-step local maps, targets per cell (counts): float ``[B, N, 1, G, G]``."""
         return local_maps(self.config, episodes.next_scenes)[:, :, None]
 
     def belief(self, episodes: Episodes) -> Scenes:
-        """The true next-step scenes."""
+        """The true next-step scenes (count targets)."""
         return episodes.next_scenes
 
     def __repr__(self) -> str:

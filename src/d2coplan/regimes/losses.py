@@ -12,10 +12,11 @@ from ..training.loop import logits_cross_entropy
 
 
 def truth_action_loss(planner: nn.Module):
-    """Action cross-entropy of ``planner`` on the ground-truth next-step maps (``batch.target_map``)."""
+    """Action cross-entropy of ``planner`` on the ground-truth next-step maps, target counts
+    (``batch.truth_map``; the DMP's occupancy target ``batch.target_map`` is its 0/1 view)."""
 
     def loss_fn(batch):
-        return _ce(planner(_with_x(batch, batch.target_map)), batch.y)
+        return _ce(planner(_with_x(batch, batch.truth_map)), batch.y)
 
     return loss_fn
 
@@ -30,8 +31,9 @@ def chain_action_loss(chain: DMPPlanner):
 
 
 def map_loss(dmp: DMP, weights: tuple[float, float]):
-    """Weighted (free:occupied) cross-entropy of the DMP's logits vs the next-step local map, inside
-    each robot's window; "correct" counts window cells classified right at probability 0.5."""
+    """Weighted (free:occupied) cross-entropy of the DMP's logits vs the next-step local occupancy
+    (``batch.target_map``, ``counts > 0``), inside each robot's window; "correct" counts window
+    cells classified right at probability 0.5."""
 
     def loss_fn(batch):
         logits = dmp(batch.x, batch.pos.long())

@@ -18,8 +18,8 @@ def score(
     ctx: RegimeContext, trained: Trained, index: torch.Tensor | None = None
 ) -> tuple[dict[str, float], dict[str, list[float]]]:
     """Coverage of Oracle + Expert, DMP + DG, DMP + D2CoPlan (and Oracle + D2CoPlan) on test
-    episodes, their ratios to Oracle + Expert (mean over episodes of the per-episode ratio), the
-    map's weighted cross-entropy and IoU inside the windows, and DMP + D2CoPlan's accuracy vs
+    episodes (target counts at the next step: a cell holding k targets adds k), their ratios to Oracle + Expert (mean over episodes of the per-episode ratio), the
+    map's weighted cross-entropy and IoU inside the windows (on occupancy), and DMP + D2CoPlan's accuracy vs
     Expert. Returns ``(metrics, per-episode coverage lists)``."""
 
     world, o = ctx.world, ctx.dmp_options
