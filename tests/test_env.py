@@ -22,7 +22,7 @@ from d2coplan.world.motion import (
     move_targets,
     sample_episodes,
     sample_velocities,
-    target_occupancy,
+    target_counts,
     target_positions,
 )
 
@@ -67,7 +67,8 @@ def reference_episode(
 
     Same sampling order as the env (scenes, then target list and velocities); the targets of step t
     are those at motion time ``H - 1 + t + 1`` (moving) or the drawn ones (static); robots move
-    cell by cell with clipping.
+    cell by cell with clipping. Moving targets are counted one by one (each target whose cell the
+    team sees adds 1, so a cell holding k targets adds k).
     """
     gen = torch.Generator().manual_seed(seed)
     scenes = sample_scenes(world, n_envs, n_robots, gen)
@@ -82,13 +83,19 @@ def reference_episode(
     rewards, cells = [], []
     for t, a in enumerate(actions):
         if world.moving:
-            targets = target_occupancy(world.grid, traj[:, t], valid)
-            fresh = target_occupancy(world.grid, traj[:, t], valid & ~covered)
+            targets = target_counts(world.grid, traj[:, t], valid)
+            fresh = valid & ~covered if covered_once else valid  # per target, not per cell
         else:
             targets = scenes.targets
             fresh = targets & ~covered_cells
         now = Scenes(targets=targets, robots=robots.clone(), batch_size=[n_envs])
-        if covered_once:
+        if world.moving:
+            seen = coverage_mask(world, now, a)
+            p = traj[:, t]
+            inside = seen.flatten(1).gather(1, p[..., 0] * world.grid + p[..., 1])
+            rewards.append((inside & fresh).sum(1))
+            covered |= inside & valid
+        elif covered_once:
             seen = coverage_mask(world, now, a)
             rewards.append((seen & fresh).flatten(1).sum(1))
             if world.moving:
@@ -256,10 +263,10 @@ def test_moving_first_observation_is_an_episode_sample() -> None:
     td = env.reset()
     ep = sample_episodes(MOVING, 3, 5, torch.Generator().manual_seed(4))
     torch.testing.assert_close(td["agents", "local_map_history"], ep.history(MOVING))
-    assert torch.equal(td["privileged", "next_targets"], ep.occupancy[:, -1])
-    assert torch.equal(td["privileged", "targets"], ep.occupancy[:, -2])
+    assert torch.equal(td["privileged", "next_targets"], ep.counts[:, -1])
+    assert torch.equal(td["privileged", "targets"], ep.counts[:, -2])
     nxt = env.step(td.set(ACTION_KEY, torch.zeros(3, 5, dtype=torch.long)))["next"]
-    assert torch.equal(nxt["privileged", "targets"], ep.occupancy[:, -1])
+    assert torch.equal(nxt["privileged", "targets"], ep.counts[:, -1])
     # robots stood still, so the history shifted by one step
     torch.testing.assert_close(
         nxt["agents", "local_map_history"][:, :, :-1], td["agents", "local_map_history"][:, :, 1:]

@@ -93,14 +93,13 @@ def test_keys_dtypes_and_multi_agent_attributes(world: WorldConfig) -> None:
     assert keys["map"] == common | {"local_map", "covered_map"} | map_hist
     env = make_env(world, "window", num_envs=b, n_robots=n)
     td = env.reset()
-    assert td["agents", "window"].dtype == torch.bool and td["agents", "window"].shape == (
-        b,
-        n,
-        w,
-        w,
-    )
+    # static windows are bool occupancy, moving ones count targets (uint8 at v = 2)
+    want_dtype = torch.uint8 if world.moving else torch.bool
+    assert td["agents", "window"].dtype == want_dtype
+    assert td["agents", "window"].shape == (b, n, w, w)
     if world.moving:
         assert td["agents", "window_history"].shape == (b, n, h, w, w)
+        assert td["agents", "window_history"].dtype == torch.uint8
     flat = make_env(world, "flat", num_envs=b, n_robots=n).reset()["agents", "observation"]
     assert flat.dtype == torch.float32 and flat.shape == (b, n, flat_size(world, False))
 
@@ -195,8 +194,8 @@ def _hand_covered_windows(
 
     Targets are identities (static: one per drawn cell); a target is covered once a chosen
     footprint swept from ``p_t`` holds its cell at ``t + 1``. Window cell ``[u, v]`` of robot i is
-    True when the grid cell ``p_t - h + (u, v)`` lies in its plus window and holds a covered target
-    at ``t``.
+    True (static) or the number of covered targets (moving: targets are counted) when the grid cell
+    ``p_t - h + (u, v)`` lies in its plus window and holds covered targets at ``t``.
     """
     gen = torch.Generator().manual_seed(seed)
     scenes = sample_scenes(world, n_envs, n_robots, gen)
@@ -212,16 +211,20 @@ def _hand_covered_windows(
     covered = [[False] * len(valid[0]) for _ in range(n_envs)]
     out = []
     for t in range(len(actions) + 1):
-        frame = torch.zeros(n_envs, n_robots, w, w, dtype=torch.bool)
+        dtype = torch.uint8 if world.moving else torch.bool
+        frame = torch.zeros(n_envs, n_robots, w, w, dtype=dtype)
         for e in range(n_envs):
             cells = traj[e][t] if world.moving else pos[e].tolist()
-            hot = {tuple(c) for k, c in enumerate(cells) if valid[e][k] and covered[e][k]}
+            hot: dict[tuple[int, int], int] = {}
+            for k, c in enumerate(cells):
+                if valid[e][k] and covered[e][k]:
+                    hot[tuple(c)] = hot.get(tuple(c), 0) + 1
             for i in range(n_robots):
                 r, c = robots[e][i]
                 for u in range(w):
                     for v in range(w):
                         if plus[u][v] and (r - hw + u, c - hw + v) in hot:
-                            frame[e, i, u, v] = True
+                            frame[e, i, u, v] = hot[(r - hw + u, c - hw + v)]
         out.append(frame)
         if t == len(actions):
             break
@@ -255,8 +258,8 @@ def test_covered_channel_matches_hand_loop(world: WorldConfig) -> None:
     for t in range(steps + 1):
         cov = got[t]["agents", "covered_window"]
         assert torch.equal(cov, want[t]), f"covered channel at step {t}"
-        # a covered cell is a target cell of the robot's own window
-        assert not (cov & ~got[t]["agents", "window"]).any()
+        # a covered cell is a target cell of the robot's own window (never more covered than held)
+        assert not (cov.long() > got[t]["agents", "window"].long()).any()
     assert sum(int(want[t].sum()) for t in range(steps + 1)) > 20, "the loop saw too little"
     # the map option's channel holds the same cells
     full = episode(make_env(world, "map", num_envs=b, n_robots=n, covered_once=True), acts)

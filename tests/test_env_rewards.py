@@ -20,12 +20,13 @@ MOVING = WorldConfig(grid=40, step=8, sensing_range=3, comm_range=10.0, moving=T
 
 
 def marginal_loop(boxes: torch.Tensor, scoring: torch.Tensor) -> torch.Tensor:
-    """The env's old marginal reward: a loop over robots, each gaining what robots 0..i-1 left."""
-    seen = torch.zeros_like(scoring)
+    """The env's old marginal reward: a loop over robots, each gaining what robots 0..i-1 left
+    (``scoring`` bool or target counts: a cell holding k targets adds k)."""
+    seen = torch.zeros(scoring.shape, dtype=torch.bool)
     gains = []
     for i in range(boxes.shape[1]):
         m = box_mask(boxes[:, i], scoring.shape[-1])
-        gains.append((m & scoring & ~seen).flatten(1).sum(1))
+        gains.append(((m & ~seen) * scoring).flatten(1).sum(1, dtype=torch.long))
         seen |= m
     return torch.stack(gains, dim=1)
 
@@ -43,11 +44,13 @@ def test_marginal_gains_equal_the_loop(world: WorldConfig, n_robots: int) -> Non
     acts = torch.randint(0, N_ACTIONS, (16, n_robots), generator=gen)
     acts[0] = 0  # ... all stay: identical boxes, only robot 0 gains
     boxes = chosen_footprints(world, s, acts)
-    for scoring in (s.targets, s.targets & (torch.rand(s.targets.shape, generator=gen) < 0.5)):
+    counts = s.targets * torch.randint(1, 5, s.targets.shape, generator=gen, dtype=torch.uint8)
+    half = s.targets & (torch.rand(s.targets.shape, generator=gen) < 0.5)
+    for scoring in (s.targets, half, counts):
         got = marginal_gains(boxes, scoring)
         want = marginal_loop(boxes, scoring)
         assert got.dtype == torch.long and torch.equal(got, want)
-        team = (box_mask(boxes, g).any(1) & scoring).flatten(1).sum(1)
+        team = (box_mask(boxes, g).any(1) * scoring).flatten(1).sum(1)
         assert torch.equal(got.sum(1), team)
     assert (marginal_gains(boxes, s.targets)[0, 1:] == 0).all()
     empty = torch.zeros_like(s.targets)

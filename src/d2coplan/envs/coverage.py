@@ -17,10 +17,16 @@ step only:
   :func:`~d2coplan.world.motion.sample_episodes`'s sample for the same generator state.
 * ``covered_once``: a cell counts when it holds a target (an identity, for moving targets) never
   covered before in the episode; covering it marks every target in it as covered.
+* Moving targets are counted (SPEC "Moving targets"): a cell holding k targets adds k to the
+  reward (team and marginal), and every moving-target map (observed windows and maps, their history,
+  the privileged maps) holds targets per cell as :func:`~d2coplan.world.count_dtype` (uint8 at paper
+  values, bounded by :func:`~d2coplan.world.max_targets_per_cell`); ``covered_once`` counts each
+  target identity once. Static scenes keep bool occupancy (one target per cell).
 
 Observations (``obs=``) -- every option carries the same world, only its layout differs:
 
-* ``"window"`` (default): each robot's local map as an egocentric ``W x W`` bool window
+* ``"window"`` (default): each robot's local map as an egocentric ``W x W`` bool window (counts
+  for moving targets)
   (:mod:`d2coplan.world.windows`, ``W = 2 (step + sensing_range) + 1``), built straight from the
   target map; never a ``[B, N, G, G]`` tensor. It is what a robot has, what the planner network
   reads (``local_window``) and 1/3.6 of the full map's cells at paper values, stored as bool
@@ -50,8 +56,10 @@ from ..world import (
     WorldConfig,
     adjacency,
     chosen_footprints,
+    count_dtype,
     graph_shift,
     local_map_masks,
+    max_targets_per_cell,
     next_cells,
     sample_scenes,
     union_mask,
@@ -79,9 +87,9 @@ def _check_count(name: str, value: Any, low: int) -> int:
 
 def marginal_gains(boxes: torch.Tensor, scoring: torch.Tensor) -> torch.Tensor:
     """Each robot's gain in robot-index order: long ``[B, N]`` from boxes ``[B, N, 4]``, scoring
-    bool ``[B, G, G]``.
+    ``[B, G, G]`` (bool occupancy or target counts: a cell holding k targets adds k).
 
-    Robot i gains the scoring cells inside its box that no robot ``j < i`` covers, i.e. every
+    Robot i gains the scoring targets inside its box that no robot ``j < i`` covers, i.e. every
     scoring cell is credited to the lowest-index robot whose box holds it; the gains sum to the
     team coverage. Works on the list of scoring cells (``[K, N]`` bools from per-robot row and
     column intervals), never on ``[B, N, G, G]``.
@@ -91,11 +99,15 @@ def marginal_gains(boxes: torch.Tensor, scoring: torch.Tensor) -> torch.Tensor:
     ar = torch.arange(g, device=boxes.device)
     rows = ((ar >= boxes[..., 0:1]) & (ar <= boxes[..., 1:2])).transpose(1, 2).contiguous()
     cols = ((ar >= boxes[..., 2:3]) & (ar <= boxes[..., 3:4])).transpose(1, 2).contiguous()
-    scene, cell = scoring.reshape(b, g * g).nonzero(as_tuple=True)  # [K]
+    flat = scoring.reshape(b, g * g)
+    scene, cell = flat.nonzero(as_tuple=True)  # [K]
     inside = rows[scene, cell // g] & cols[scene, cell % g]  # [K, N]: robot n's box holds it
     hit, first = inside.to(torch.uint8).max(1)  # the first maximal index: the lowest robot
-    owner = (scene * n + first)[hit.bool()]
-    return torch.bincount(owner, minlength=b * n).view(b, n)
+    hit = hit.bool()
+    owner = (scene * n + first)[hit]
+    weight = flat[scene[hit], cell[hit]].long()  # targets in each credited cell
+    gains = torch.zeros(b * n, dtype=torch.long, device=boxes.device)
+    return gains.index_add_(0, owner, weight).view(b, n)
 
 
 def flat_channels(world: WorldConfig, covered_once: bool) -> int:
@@ -112,12 +124,14 @@ def flat_size(world: WorldConfig, covered_once: bool) -> int:
 def split_observation(
     world: WorldConfig, observation: torch.Tensor, covered_once: bool
 ) -> dict[str, torch.Tensor]:
-    """Undo the flat layout: ``[..., D]`` -> ``window``/``window_history``/``covered_window`` bool
-    ``[..., (H,) W, W]`` and ``position`` float ``[..., 2]`` cells."""
+    """Undo the flat layout: ``[..., D]`` -> ``window``/``window_history``/``covered_window``
+    ``[..., (H,) W, W]`` (bool; target counts of :func:`~d2coplan.world.count_dtype` for moving
+    targets) and ``position`` float ``[..., 2]`` cells."""
     w, h = window_size(world), int(world.history)
     c = flat_channels(world, covered_once)
     lead = observation.shape[:-1]
-    chans = observation[..., : c * w * w].reshape(*lead, c, w, w) > 0.5
+    chans = observation[..., : c * w * w].reshape(*lead, c, w, w)
+    chans = chans.round().to(count_dtype(world)) if world.moving else chans > 0.5
     out: dict[str, torch.Tensor] = {}
     if world.moving:
         out["window_history"] = chans[..., :h, :, :]
@@ -146,6 +160,9 @@ class CoverageEnv(EnvBase):
     * ``("privileged", "next_targets")`` bool ``[B, G, G]``: targets at ``t + 1`` (Oracle); moving.
     * ``("privileged", "uncovered_targets")`` bool ``[B, G, G]``: only with ``covered_once``: the
       cells this step would score (targets at ``t + 1`` never covered before).
+    * Moving targets: every map above and below holds target counts instead of bool
+      (``count_dtype(world)``, uint8 at paper values, ``Bounded(0, max_targets_per_cell(world))``;
+      float maps are bounded by the same count).
     * ``"time"`` long ``[B, 1]``: steps since the env's last reset.
     * ``"done"``/``"truncated"`` bool ``[B, 1]`` once ``time >= max_steps``; ``"terminated"`` is
       always False (coverage has no terminal state).
@@ -201,6 +218,8 @@ class CoverageEnv(EnvBase):
         self.n_agents = n_robots
         self.group_map = {"agents": [f"agent_{i}" for i in range(n_robots)]}
         self.half, self.window = window_half(world), window_size(world)
+        #: dtype of moving-target maps (targets per cell); static maps are bool
+        self.count_dtype = count_dtype(world) if world.moving else torch.bool
         w = self.window
         # the plus mask in the middle of a 3W x 3W canvas: cropping it around W + h + d gives the
         # plus of a cell displaced by -d, in the current frame (history windows)
@@ -222,31 +241,37 @@ class CoverageEnv(EnvBase):
             "graph_shift": Bounded(0.0, 1.0, shape=(b, n, n), dtype=torch.float32, device=dev),
         }
         moving, cov = self.world.moving, self.covered_once
+        top = float(max_targets_per_cell(self.world))  # 1 for static scenes
+
+        def targets_spec(shape: tuple[int, ...]):
+            """bool occupancy (static) or bounded target counts (moving) of ``shape``."""
+            if not moving:
+                return Binary(shape[-1], shape=shape, dtype=torch.bool, device=dev)
+            return Bounded(0, int(top), shape=shape, dtype=self.count_dtype, device=dev)
+
         if self.obs == "window":
-            agents["window"] = Binary(w, shape=(b, n, w, w), dtype=torch.bool, device=dev)
+            agents["window"] = targets_spec((b, n, w, w))
             if moving:
-                shape = (b, n, h, w, w)
-                agents["window_history"] = Binary(w, shape=shape, dtype=torch.bool, device=dev)
+                agents["window_history"] = targets_spec((b, n, h, w, w))
             if cov:
-                shape = (b, n, w, w)
-                agents["covered_window"] = Binary(w, shape=shape, dtype=torch.bool, device=dev)
+                agents["covered_window"] = targets_spec((b, n, w, w))
         elif self.obs == "flat":
             d = flat_size(self.world, cov)
             agents["observation"] = Bounded(
-                0.0, 1.0, shape=(b, n, d), dtype=torch.float32, device=dev
+                0.0, top, shape=(b, n, d), dtype=torch.float32, device=dev
             )
         else:
             fmap = {"dtype": torch.float32, "device": dev}
-            agents["local_map"] = Bounded(0.0, 1.0, shape=(b, n, g, g), **fmap)
+            agents["local_map"] = Bounded(0.0, top, shape=(b, n, g, g), **fmap)
             if moving:
-                agents["local_map_history"] = Bounded(0.0, 1.0, shape=(b, n, h, g, g), **fmap)
+                agents["local_map_history"] = Bounded(0.0, top, shape=(b, n, h, g, g), **fmap)
             if cov:
-                agents["covered_map"] = Bounded(0.0, 1.0, shape=(b, n, g, g), **fmap)
-        priv = {"targets": Binary(g, shape=(b, g, g), dtype=torch.bool, device=dev)}
+                agents["covered_map"] = Bounded(0.0, top, shape=(b, n, g, g), **fmap)
+        priv = {"targets": targets_spec((b, g, g))}
         if moving:
-            priv["next_targets"] = Binary(g, shape=(b, g, g), dtype=torch.bool, device=dev)
+            priv["next_targets"] = targets_spec((b, g, g))
         if cov:
-            priv["uncovered_targets"] = Binary(g, shape=(b, g, g), dtype=torch.bool, device=dev)
+            priv["uncovered_targets"] = targets_spec((b, g, g))
         self.observation_spec = Composite(
             agents=Composite(agents, shape=(b, n), device=dev),
             privileged=Composite(priv, shape=(b,), device=dev),
@@ -311,11 +336,10 @@ class CoverageEnv(EnvBase):
             state["tau"] = torch.full((n_envs,), w.history - 1, dtype=torch.long, device=dev)
             state["covered"] = torch.zeros(n_envs, m, dtype=torch.bool, device=dev)
             hist = [
-                self._occupancy_at(state, torch.full_like(state["tau"], k))
-                for k in range(w.history)
+                self._counts_at(state, torch.full_like(state["tau"], k)) for k in range(w.history)
             ]
             state["targets"] = hist[-1]
-            state["occ_hist"] = torch.stack(hist, dim=1)  # [B, H, G, G]
+            state["occ_hist"] = torch.stack(hist, dim=1)  # [B, H, G, G] target counts
             # the robots stand still during warm-up
             state["pos_hist"] = scenes.robots[:, :, None].repeat(1, 1, w.history, 1)
         else:
@@ -329,16 +353,20 @@ class CoverageEnv(EnvBase):
 
         return reflect(state["pos0"] + state["vel"] * tau[:, None, None], self.world.grid)
 
-    def _occupancy_at(self, state: dict[str, torch.Tensor], tau: torch.Tensor) -> torch.Tensor:
-        """Target occupancy at motion time ``tau``: bool ``[B, G, G]``."""
-        from ..world.motion import target_occupancy
+    def _counts(self, positions: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """Targets per cell of the ``valid`` targets at ``positions``: ``[B, G, G]`` count_dtype."""
+        from ..world.motion import target_counts
 
-        return target_occupancy(self.world.grid, self._positions_at(state, tau), state["valid"])
+        return target_counts(self.world.grid, positions, valid).to(self.count_dtype)
+
+    def _counts_at(self, state: dict[str, torch.Tensor], tau: torch.Tensor) -> torch.Tensor:
+        """Target counts at motion time ``tau``: ``[B, G, G]`` of ``count_dtype``."""
+        return self._counts(self._positions_at(state, tau), state["valid"])
 
     def _next_targets(self) -> torch.Tensor:
-        """Targets at ``t + 1``: bool ``[B, G, G]``."""
+        """Targets at ``t + 1``: bool ``[B, G, G]`` (static) or counts (moving)."""
         s = self._state
-        return self._occupancy_at(s, s["tau"] + 1) if self.world.moving else s["targets"]
+        return self._counts_at(s, s["tau"] + 1) if self.world.moving else s["targets"]
 
     def _scoring_targets(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """Targets at ``t + 1``, the cells this step's footprints score (``covered_once``: only
@@ -347,26 +375,22 @@ class CoverageEnv(EnvBase):
         if not w.moving:
             scoring = s["targets"] & ~s["covered"] if self.covered_once else s["targets"]
             return s["targets"], scoring, None
-        from ..world.motion import target_occupancy
-
         pos_next = self._positions_at(s, s["tau"] + 1)
-        targets = target_occupancy(w.grid, pos_next, s["valid"])
+        targets = self._counts(pos_next, s["valid"])
         if not self.covered_once:
             return targets, targets, pos_next
-        return targets, target_occupancy(w.grid, pos_next, s["valid"] & ~s["covered"]), pos_next
+        return targets, self._counts(pos_next, s["valid"] & ~s["covered"]), pos_next
 
     def _covered_now(self) -> torch.Tensor:
-        """Cells holding a target at ``t`` that the team already covered: bool ``[B, G, G]``."""
+        """Targets at ``t`` that the team already covered: bool ``[B, G, G]`` (static) or counts
+        of covered targets per cell (moving)."""
         s, w = self._state, self.world
         if not w.moving:
             return s["covered"] & s["targets"]
-        from ..world.motion import target_occupancy
-
-        pos = self._positions_at(s, s["tau"])
-        return target_occupancy(w.grid, pos, s["valid"] & s["covered"])
+        return self._counts(self._positions_at(s, s["tau"]), s["valid"] & s["covered"])
 
     def _window_history(self) -> torch.Tensor:
-        """Each robot's last ``H`` observations in the frame of its current cell: bool
+        """Each robot's last ``H`` observations in the frame of its current cell: target counts
         ``[B, N, H, W, W]`` (channel ``k``: targets of step ``t - H + 1 + k`` inside that step's
         window)."""
         s = self._state
@@ -375,7 +399,7 @@ class CoverageEnv(EnvBase):
         crops = crop_windows(s["occ_hist"], s["robots"], half)  # [B, N, H, W, W]
         d = (s["robots"][:, :, None] - s["pos_hist"]).clamp(-w, w)  # p_t - p_k, [B, N, H, 2]
         masks = crop_windows(self._plus_canvas[None], (d + w + half).reshape(1, -1, 2), half)
-        return crops & masks.view(b, n, h, w, w)
+        return crops * masks.view(b, n, h, w, w)
 
     def _observe(self) -> TensorDict:
         """The observation of the current state (see the class docstring)."""
@@ -390,14 +414,14 @@ class CoverageEnv(EnvBase):
         covered = self._covered_now() if self.covered_once else None
         if self.obs == "map":
             mask = local_map_masks(w, robots)
-            agents["local_map"] = (mask & s["targets"][:, None]).float()
+            agents["local_map"] = (mask * s["targets"][:, None]).float()
             if w.moving:
                 b, n, h = self.num_envs, self.n_robots, w.history
                 past = local_map_masks(w, s["pos_hist"].reshape(b, n * h, 2))
-                past = past.view(b, n, h, w.grid, w.grid) & s["occ_hist"][:, None]
+                past = past.view(b, n, h, w.grid, w.grid) * s["occ_hist"][:, None]
                 agents["local_map_history"] = past.float()
             if covered is not None:
-                agents["covered_map"] = (mask & covered[:, None]).float()
+                agents["covered_map"] = (mask * covered[:, None]).float()
         else:
             chans = []
             if w.moving:
@@ -495,7 +519,7 @@ class CoverageEnv(EnvBase):
         boxes = chosen_footprints(w, scenes, actions)  # [B, N, 4], from p_t
         seen = union_mask(boxes, w.grid)
         if self.reward_kind == "team":
-            team = (seen & scoring).flatten(1).sum(1)
+            team = (seen * scoring).flatten(1).sum(1, dtype=torch.long)
             reward = team[:, None].expand(-1, self.n_robots).float()
         else:  # robot-index order: robot i gains what robots 0..i-1 left
             reward = marginal_gains(boxes, scoring).float()

@@ -17,7 +17,8 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from ..planners import Planner
-from ..world import Scenes, WorldConfig, check_actions, to_edge_index
+from ..world import Scenes, WorldConfig, check_actions, count_dtype, to_edge_index
+from ..world.scenes import COUNT_DTYPES
 from ..world.windows import windows_to_maps
 from .coverage import OBSERVATIONS, TARGETS_KEY, split_observation
 
@@ -25,6 +26,20 @@ POSITION_KEY = ("agents", "position")
 ACTION_KEY = ("agents", "action")
 LOGITS_KEY = ("agents", "logits")
 GRAPH_SHIFT_KEY = ("agents", "graph_shift")
+
+
+def _as_targets(x: torch.Tensor, world: WorldConfig) -> torch.Tensor:
+    """A view or map as planner targets: bool (static) or ``count_dtype`` counts (moving)."""
+    if not world.moving:
+        return x.bool()
+    return x.round().to(count_dtype(world)) if x.is_floating_point() else x.to(count_dtype(world))
+
+
+def _uncovered(cur: torch.Tensor, cov: torch.Tensor) -> torch.Tensor:
+    """Targets of ``cur`` not in ``cov`` (``cov`` is a part of ``cur``): bool or counts."""
+    if cur.dtype == torch.bool:
+        return cur & ~cov
+    return torch.where(cov >= cur, torch.zeros_like(cur), cur - cov)
 
 
 def _flatten_lead(x: torch.Tensor, tail: int) -> tuple[torch.Size, torch.Tensor]:
@@ -36,7 +51,8 @@ def _flatten_lead(x: torch.Tensor, tail: int) -> tuple[torch.Size, torch.Tensor]
 class PlannerPolicy(TensorDictModuleBase):
     """Wrap ``planner`` so that ``env.rollout(T, PlannerPolicy(planner, world))`` works.
 
-    Reads the target map ``targets_key`` (bool ``[..., G, G]``) and ``("agents", "position")``
+    Reads the target map ``targets_key`` (``[..., G, G]``: bool, or target counts on a moving-target
+    env, kept as counts; a float map is read as occupancy) and ``("agents", "position")``
     (``[..., N, 2]`` cells) from the tensordict, rebuilds :class:`Scenes` over the flattened leading
     dims, calls the planner and writes ``("agents", "action")`` long ``[..., N]``.
 
@@ -67,8 +83,11 @@ class PlannerPolicy(TensorDictModuleBase):
         targets = tensordict[self.targets_key]
         robots = tensordict[POSITION_KEY]
         lead, n, g = robots.shape[:-2], robots.shape[-2], targets.shape[-1]
+        targets = targets.reshape(-1, g, g)
+        if targets.dtype != torch.bool and targets.dtype not in COUNT_DTYPES:
+            targets = targets.bool()
         scenes = Scenes(
-            targets=targets.reshape(-1, g, g).bool(),
+            targets=targets,
             robots=robots.reshape(-1, n, 2).long(),
             batch_size=[robots[..., 0, 0].numel()],
         )
@@ -86,7 +105,8 @@ class _AgentsView(TensorDictModuleBase):
     """What every robot observes, read from ``("agents", ...)`` keys of an env's ``obs`` option.
 
     ``view(td)`` gives each robot's local view, bool ``[..., N, C, W, W]`` windows (``obs`` window
-    or flat) or ``[..., N, C, G, G]`` maps (``obs="map"``): channel 0 the targets at ``t``
+    or flat) or ``[..., N, C, G, G]`` maps (``obs="map"``), target counts on a moving-target world
+    (``count_dtype``): channel 0 the targets at ``t``
     (``history=False``) or the ``H`` history channels (``history=True``). With ``covered_once`` and
     ``skip_covered`` the current channel drops what the team already covered.
     """
@@ -122,7 +142,8 @@ class _AgentsView(TensorDictModuleBase):
         self.in_keys = [*keys, POSITION_KEY]
 
     def view(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """Each robot's local view: bool ``[..., N, C, W, W]`` or ``[..., N, C, G, G]`` (map)."""
+        """Each robot's local view: bool (counts when moving) ``[..., N, C, W, W]`` or
+        ``[..., N, C, G, G]`` (map)."""
         if self.obs == "flat":
             parts = split_observation(
                 self.world, tensordict[("agents", "observation")], self.covered_once
@@ -130,24 +151,29 @@ class _AgentsView(TensorDictModuleBase):
             cur = parts["window_history"] if self.history else parts["window"][..., None, :, :]
             cov = parts.get("covered_window")
         else:
-            x = tensordict[self._view_keys[0]].bool()
+            x = _as_targets(tensordict[self._view_keys[0]], self.world)
             cur = x if self.history else x[..., None, :, :]
-            cov = tensordict[self._view_keys[1]].bool() if self.mask_covered else None
+            cov = (
+                _as_targets(tensordict[self._view_keys[1]], self.world)
+                if self.mask_covered
+                else None
+            )
         if self.mask_covered and cov is not None:
-            cur = cur & ~cov[..., None, :, :]
+            cur = _uncovered(cur, cov[..., None, :, :])
         return cur
 
     def known_targets(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """The targets the team's views hold together: bool ``[M, G, G]`` over flattened leading
-        dims (the union of every robot's window placed on the grid; memory O(N G^2))."""
+        """The targets the team's views hold together: bool (counts when moving) ``[M, G, G]`` over
+        flattened leading dims (the union of every robot's window placed on the grid, a max over
+        robots for counts, since windows agree on the cells they share; memory O(N G^2))."""
         view = self.view(tensordict)[..., 0, :, :]  # [..., N, W, W] or [..., N, G, G]
         robots = tensordict[POSITION_KEY]
         _, view = _flatten_lead(view, 3)
         if self.obs == "map":
-            return view.any(1)
+            return view.any(1) if view.dtype == torch.bool else view.amax(1)
         _, cells = _flatten_lead(robots, 2)
-        maps = windows_to_maps(self.world, view[:, :, None], cells.round().long())
-        return maps[:, :, 0].any(1)
+        maps = windows_to_maps(self.world, view[:, :, None], cells.round().long())[:, :, 0]
+        return maps.any(1) if maps.dtype == torch.bool else maps.amax(1)
 
 
 class DecentralizedPolicy(_AgentsView):
