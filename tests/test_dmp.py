@@ -11,7 +11,7 @@ from torch import nn
 from d2coplan.mappers import DMPMapper, MappedPlanner, OracleMapper
 from d2coplan.nn.dmp import DMP, map_iou, occupancy_probability, weighted_map_loss
 from d2coplan.planners import DecentralizedGreedy, Expert
-from d2coplan.world import WorldConfig, coverage, local_map_masks, local_maps
+from d2coplan.world import Scenes, WorldConfig, coverage, local_map_masks, local_maps
 from d2coplan.world.motion import sample_episodes
 
 CFG = WorldConfig(grid=40, sensing_range=3, step=8, comm_range=10.0, moving=True)
@@ -96,14 +96,19 @@ def test_oracle_and_dmp_mappers_compose_with_planners() -> None:
     expert = MappedPlanner(OracleMapper(CFG), Expert(CFG), CFG)
     acts = expert(ep)
     assert acts.shape == (4, 5) and torch.equal(acts, Expert(CFG)(ep.next_scenes))
-    # a DMP that predicts the truth makes DMP + DG exactly DG on the union of windows' truth
-    perfect = DMPMapper(_PerfectDMP(truth), CFG, threshold=0.5, chunk=1000)
+    # a DMP that predicts the true occupancy makes DMP + DG exactly DG on the union of windows'
+    # occupancy: the DMP predicts occupancy, so a believed cell counts as one target
+    assert truth.max() > 1  # the Oracle's maps count targets
+    perfect = DMPMapper(_PerfectDMP((truth > 0).float()), CFG, threshold=0.5, chunk=1000)
     belief = perfect.belief(ep)
+    assert belief.targets.dtype == torch.bool
     assert torch.equal(belief.targets, local_maps(CFG, ep.next_scenes).bool().any(1))
     dg = MappedPlanner(perfect, DecentralizedGreedy(CFG), CFG)(ep)
+    occ = Scenes(targets=ep.next_scenes.targets > 0, robots=ep.robots, batch_size=[4])
+    assert torch.equal(dg, DecentralizedGreedy(CFG)(occ))
     assert torch.equal(
         coverage(CFG, ep.next_scenes, dg),
-        coverage(CFG, ep.next_scenes, DecentralizedGreedy(CFG)(ep.next_scenes)),
+        coverage(CFG, ep.next_scenes, DecentralizedGreedy(CFG)(occ)),
     )
     # a learned planner receives the DMP's probabilities as batch.x
     seen = {}
@@ -118,7 +123,7 @@ def test_oracle_and_dmp_mappers_compose_with_planners() -> None:
             return torch.zeros(batch.x.shape[0], 5)
 
     MappedPlanner(perfect, Probe(), CFG, batch_size=4)(ep)
-    assert torch.equal(seen["x"], truth)
+    assert torch.equal(seen["x"], (truth > 0).float())  # what the perfect DMP predicts
     # the real DMP's maps are probabilities, zero outside each robot's window
     real = DMPMapper(DMP(window=WINDOW), CFG).maps(ep)
     win = local_map_masks(CFG, ep.robots)[:, :, None]
