@@ -33,9 +33,7 @@ MOVING = WorldConfig(grid=40, step=8, sensing_range=3, comm_range=10.0, moving=T
 
 def _one_robot_scene(targets: torch.Tensor) -> Scenes:
     """One robot in the middle of SMALL's grid (its up box holds rows 9..23, down 17..31)."""
-    return Scenes(
-        targets=targets[None], robots=torch.tensor([[[20, 20]]]), batch_size=[1]
-    )  # fmt: skip
+    return Scenes(targets=targets[None], robots=torch.tensor([[[20, 20]]]), batch_size=[1])
 
 
 def _three_vs_two() -> torch.Tensor:
