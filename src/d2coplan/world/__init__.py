@@ -27,6 +27,8 @@ from .graph import (
 )
 from .motion import (
     Episodes,
+    count_dtype,
+    max_targets_per_cell,
     move_targets,
     observation_history,
     reflect,
@@ -46,6 +48,7 @@ from .neighbors import (
 from .scenes import (
     Scenes,
     check_scenes,
+    check_targets,
     mixture_density,
     mixture_weights,
     sample_robots,
@@ -55,6 +58,8 @@ from .scenes import (
 
 __all__ = [
     "Episodes",
+    "count_dtype",
+    "max_targets_per_cell",
     "move_targets",
     "observation_history",
     "reflect",
@@ -80,6 +85,7 @@ __all__ = [
     "box_mask",
     "check_actions",
     "check_scenes",
+    "check_targets",
     "chosen_footprints",
     "coverage",
     "coverage_mask",
