@@ -7,7 +7,7 @@ import torch
 from hydra import initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
-from d2coplan.configs import config_dir
+from d2coplan.configs import config_dir, register_configs
 
 #: a 40 x 40 world (footprint 23) that keeps every command-line test to a few seconds
 TINY_WORLD = ["world.grid=40", "world.step=8", "world.sensing_range=3", "world.comm_range=12"]
@@ -25,7 +25,9 @@ TINY_TRAIN = [
 
 @pytest.fixture()
 def hydra_conf():
-    """Hydra initialised on the project's conf/ for ``compose`` (cleared afterwards)."""
+    """Hydra initialised on the project's conf/ for ``compose`` (cleared afterwards); the schemas
+    are stored first, so a test composes the same way whatever ran before it."""
+    register_configs()
     GlobalHydra.instance().clear()
     with initialize_config_dir(str(config_dir()), version_base="1.3"):
         yield
