@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from . import distributed
 from .data import load_or_generate, scenes_to_batch
 from .evaluation import format_interval, paired_bootstrap
 from .io import atomic_write_json
@@ -153,14 +155,40 @@ def train_planner(
     seed: int = 0,
     device: str = "cpu",
 ) -> dict[str, Any]:
-    """Train and score D2CoPlan on ground-truth maps; writes into ``output_dir``, returns metrics."""
+    """Train and score D2CoPlan on ground-truth maps; writes into ``output_dir``, returns metrics.
+
+    Under ``torchrun --nproc_per_node=K`` the K ranks train one model with DDP: rank ``r`` learns
+    from its shard ``r`` of the training scenes (:func:`d2coplan.distributed.shard`), validation
+    and test splits stay whole, and rank 0 alone writes checkpoints and ``metrics.json`` (every
+    rank returns rank 0's metrics). Effective batch: ``batch_size x K`` scenes per step.
+    """
+    dev = resolve_device(device)
+    with distributed.process_group(dev) as (dist, dev):
+        return _train_planner(world, planner, data, train, output_dir, seed, dev, dist)
+
+
+def _train_planner(
+    world: WorldConfig,
+    planner: Any,
+    data: Any,
+    train: TrainConfig,
+    output_dir: str | Path,
+    seed: int,
+    dev: torch.device,
+    dist: distributed.Dist,
+) -> dict[str, Any]:
+    """:func:`train_planner` on the ranks ``dist`` (one rank: exactly the single-process run)."""
     t0 = time.perf_counter()
-    output_dir = Path(output_dir)
-    output_dir.mkdir(parents=True, exist_ok=True)
+    output_dir = distributed.shared_dir(output_dir, dist)
+    if dist.is_main:
+        output_dir.mkdir(parents=True, exist_ok=True)
     if train.threads:
         torch.set_num_threads(int(train.threads))
-    dev = resolve_device(device)
-    dataset, data_path, cache_hit = load_dataset(data, world, progress=bool(train.progress))
+    if dist.is_main:  # generates (and caches) the dataset once; the others then read the cache
+        dataset, data_path, cache_hit = load_dataset(data, world, progress=bool(train.progress))
+    distributed.barrier(dist)
+    if not dist.is_main:
+        dataset, data_path, cache_hit = load_dataset(data, world, progress=False)
     t_data = time.perf_counter() - t0
     train_idx, val_idx, test_idx = (dataset.split(s) for s in ("train", "val", "test"))
     if len(train_idx) == 0 or len(val_idx) == 0 or len(test_idx) == 0:
@@ -172,22 +200,29 @@ def train_planner(
         train_idx = train_idx[: train.train_scenes]
     if train.val_scenes is not None:
         val_idx = val_idx[: train.val_scenes]
+    rank_idx = distributed.shard(train_idx, dist)  # all of train_idx with one rank
     torch.manual_seed(int(seed))
     model = build_model(planner, world).to(dev)
+    net = distributed.wrap(model, dist, dev)  # DDP averages the gradients over the ranks
     bs = int(train.batch_size)
+    if dist.active and dist.is_main:
+        print(distributed.describe(dist, bs), flush=True)
     data_key = {k: v for k, v in _spec(data).items() if k != "cache_dir"}
     result = fit(
         model,
-        cross_entropy_loss(model),
-        lambda g: dataset.batches(train_idx, bs, shuffle=True, generator=g),
+        cross_entropy_loss(net),
+        lambda g: dataset.batches(rank_idx, bs, shuffle=True, generator=g),
         lambda: dataset.batches(val_idx, bs),
         train,
         output_dir,
         device=dev,
         seed=int(seed),
         context={"world": world.to_dict(), "data": data_key, "planner": model.spec},
+        dist=dist,
     )
     t_train = time.perf_counter() - t0 - t_data
+    if not dist.is_main:  # rank 0 scores and writes; every rank returns its metrics
+        return distributed.broadcast(None, dist)
 
     ckpt = output_dir / PLANNER_FILE
     extra = {"world": world.to_dict(), "val_loss": result.best_val_loss, "epoch": result.best_epoch}
@@ -208,7 +243,8 @@ def train_planner(
             "train_time_s": t_train,
             "scale": {
                 "n_scenes": len(dataset),
-                "n_train": len(train_idx),
+                "n_train": len(rank_idx) * dist.world_size,
+                "n_train_per_rank": len(rank_idx),
                 "n_val": len(val_idx),
                 "n_test": len(test_idx),
                 "n_test_scored": len(scored),
@@ -216,7 +252,9 @@ def train_planner(
                 "epochs": train.epochs,
                 "epochs_this_run": len(result.history) - result.resumed_from,
                 "batch_size": bs,
-                "effective_batch_size": bs,
+                "effective_batch_size": bs * dist.world_size,
+                "world_size": dist.world_size,
+                "backend": dist.backend,
                 "encoder": _encoder_name(model),
                 "n_parameters": sum(p.numel() for p in model.parameters()),
                 "device": str(dev),
@@ -228,7 +266,7 @@ def train_planner(
         }
     )
     write_metrics(metrics, output_dir)
-    return metrics
+    return distributed.broadcast(metrics, dist)
 
 
 def _encoder_name(model: D2CoPlan) -> str:
@@ -253,6 +291,12 @@ def run_regime(cfg: Any, output_dir: str | Path, data: Any = None) -> dict[str, 
     import logging
 
     from .regimes import format_metrics, make_context, run_context
+
+    if distributed.launched() and int(os.environ["WORLD_SIZE"]) > 1:
+        raise ValueError(
+            f"mapper={cfg.mapper.name} trains in one process; data-parallel training "
+            "(torchrun) covers mapper=oracle only: run it without torchrun"
+        )
 
     world = world_of(cfg.world)
     planner = cfg.planner

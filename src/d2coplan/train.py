@@ -4,6 +4,8 @@ Composes the config, hands the typed objects to :mod:`d2coplan.pipeline` and ret
 validation loss (what ``--multirun hydra/sweeper=optuna_val`` minimises). Everything is written
 under Hydra's run dir: ``metrics.json``, ``planner.pt``, ``best.pt``/``last.pt`` and ``logs/``.
 With ``mapper`` other than ``oracle`` the run trains the map predictor under ``regime``.
+``torchrun --nproc_per_node=K -m d2coplan.train ...`` trains with K data-parallel ranks
+(:mod:`d2coplan.distributed`); rank 0 alone prints and writes.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
+from . import distributed
 from .configs import config_dir, register_configs
 from .hydra_config import check_planner, load
 from .pipeline import METRICS_FILE, format_table, run_regime, train_planner, world_of
@@ -35,12 +38,14 @@ def main(cfg: DictConfig) -> float:
         metrics = train_planner(world, run.planner, run.data, run.train, out, run.seed, run.device)
     else:
         metrics = run_regime(run, out)
-    print(format_table(metrics), flush=True)
-    print(f"metrics: {out / METRICS_FILE}", flush=True)
+    if distributed.env_rank() == 0:
+        print(format_table(metrics), flush=True)
+        print(f"metrics: {out / METRICS_FILE}", flush=True)
     if metrics.get("val_loss") is None:
         raise KeyError(f"the run returned no 'val_loss' to optimise; it returned {sorted(metrics)}")
     return float(metrics["val_loss"])
 
 
 if __name__ == "__main__":
+    distributed.patch_argv()  # under torchrun, ranks other than 0 write no .hydra/ folder
     main()

@@ -32,6 +32,7 @@ import torch
 from torch import nn
 from tqdm.auto import tqdm
 
+from ..distributed import Dist, barrier, gather
 from ..nn.checkpoint import read_checkpoint, write_checkpoint
 from .config import TrainConfig
 from .loggers import LOG_DIR, make_logger
@@ -83,6 +84,10 @@ class Trainer:
         seed: seeds torch's global RNG (dropout) and the shuffle generator.
         context: plain data the run depends on (e.g. world and dataset config), stored in
             ``last.pt``; resuming with a different context is refused naming what differs.
+        dist: the ranks of a data-parallel run (:mod:`d2coplan.distributed`; default one rank).
+            ``loss_fn`` must then call the DDP-wrapped model; rank ``r`` seeds with ``seed + r``,
+            rank 0 alone writes files and logs, every rank's RNG state goes into ``last.pt``,
+            and a resume with another world size is refused.
     """
 
     def __init__(
@@ -99,6 +104,7 @@ class Trainer:
         callbacks: Sequence[Callable[[int, dict], None]] = (),
         seed: int = 0,
         context: dict[str, Any] | None = None,
+        dist: Dist | None = None,
     ) -> None:
         self.model = model
         self.loss_fn = loss_fn
@@ -119,10 +125,17 @@ class Trainer:
             self.optimizer, T_max=max(1, options.epochs), eta_min=options.lr_min
         )
         self.generator = torch.Generator()
+        self.dist = dist or Dist()
 
     # -- state ----------------------------------------------------------------------------------
 
-    def _state(self, epoch: int, best: dict, history: list, logger) -> dict:
+    def _rng(self) -> dict:
+        rng = {"torch_rng": torch.get_rng_state(), "generator": self.generator.get_state()}
+        if torch.cuda.is_available():
+            rng["cuda_rng"] = torch.cuda.get_rng_state_all()
+        return rng
+
+    def _state(self, epoch: int, best: dict, history: list, logger, ranks: list) -> dict:
         state = {
             "epoch": epoch,
             "model": self.model.state_dict(),
@@ -134,9 +147,12 @@ class Trainer:
             "history": history,
             "options": asdict(self.options),
             "context": self.context,
+            "world_size": self.dist.world_size,
         }
         if torch.cuda.is_available():
             state["cuda_rng"] = torch.cuda.get_rng_state_all()
+        if self.dist.active:
+            state["ranks"] = ranks  # every rank's RNG state (dropout, shuffle), in rank order
         if logger is not None and hasattr(logger, "state_dict"):
             # some loggers cannot be checkpointed; their logs just continue
             with contextlib.suppress(Exception):
@@ -144,7 +160,14 @@ class Trainer:
         return state
 
     def _check_resumable(self, state: dict, path: Path) -> None:
-        """Refuse a resume whose schedule (other than ``epochs``) or context differ from the saved."""
+        """Refuse a resume whose schedule (other than ``epochs``), context or world size differ."""
+        ws, now = int(state.get("world_size", 1)), self.dist.world_size
+        if ws != now:
+            raise ValueError(
+                f"cannot resume from {path}: it was written by a run of world_size={ws} "
+                f"(torchrun --nproc_per_node={ws}) and this run has world_size={now}; resume with "
+                f"{ws} ranks, or start a new run (another hydra.run.dir)"
+            )
         saved = state.get("options", {})
         fixed = ("lr", "weight_decay", "lr_min", "batch_size")
         diff = [
@@ -190,10 +213,11 @@ class Trainer:
                 group["lr"] = lr
                 group["initial_lr"] = lr0
             self.scheduler._last_lr = [lr for _ in self.optimizer.param_groups]
-        torch.set_rng_state(state["torch_rng"])
-        self.generator.set_state(state["generator"])
-        if "cuda_rng" in state and torch.cuda.is_available():
-            torch.cuda.set_rng_state_all(state["cuda_rng"])
+        rng = state["ranks"][self.dist.rank] if self.dist.active else state
+        torch.set_rng_state(rng["torch_rng"])
+        self.generator.set_state(rng["generator"])
+        if "cuda_rng" in rng and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(rng["cuda_rng"])
 
     # -- one pass -------------------------------------------------------------------------------
 
@@ -237,11 +261,13 @@ class Trainer:
         history: list[dict[str, float]] = []
         start = 0
         last_path = best_path = None
+        main = self.dist.is_main
         if self.out_dir is not None:
-            self.out_dir.mkdir(parents=True, exist_ok=True)
+            if main:
+                self.out_dir.mkdir(parents=True, exist_ok=True)
             last_path, best_path = self.out_dir / LAST, self.out_dir / BEST
-        torch.manual_seed(self.seed)
-        self.generator.manual_seed(self.seed)
+        torch.manual_seed(self.seed + self.dist.rank)
+        self.generator.manual_seed(self.seed + self.dist.rank)
         saved = None
         if opts.resume:
             if last_path is not None and last_path.is_file():
@@ -252,7 +278,7 @@ class Trainer:
                 log.info("resuming from %s after epoch %d", last_path, start)
             else:
                 log.warning("resume=True but %s does not exist: starting from scratch", last_path)
-        logger = make_logger(opts.logger, self.out_dir) if self.out_dir is not None else None
+        logger = make_logger(opts.logger, self.out_dir) if self.out_dir and main else None
         if saved is not None and logger is not None and "logger" in saved:
             try:
                 logger.load_state_dict(saved["logger"])
@@ -264,7 +290,7 @@ class Trainer:
             initial=start,
             desc="training",
             unit="epoch",
-            disable=not opts.progress,
+            disable=not (opts.progress and main),
         )
         try:
             for epoch in range(start + 1, opts.epochs + 1):
@@ -289,7 +315,7 @@ class Trainer:
                         "epoch": epoch,
                         "model": copy.deepcopy(self.model.state_dict()),
                     }
-                    if best_path is not None:
+                    if best_path is not None and main:
                         write_checkpoint(
                             best_path,
                             "best",
@@ -299,10 +325,12 @@ class Trainer:
                     for k, v in record.items():
                         if k != "epoch":
                             logger.log_scalar(k, float(v), step=epoch)
-                if last_path is not None:
+                ranks = gather(self._rng(), self.dist) if self.dist.active else []
+                if last_path is not None and main:
                     write_checkpoint(
-                        last_path, "train_state", self._state(epoch, best, history, logger)
+                        last_path, "train_state", self._state(epoch, best, history, logger, ranks)
                     )
+                barrier(self.dist)  # the others wait until rank 0 has written this epoch
                 bar.update(1)
                 bar.set_postfix(
                     loss=f"{train_loss:.4f}",

@@ -1,0 +1,200 @@
+"""Data-parallel training under ``torchrun``: the one place that touches ``torch.distributed``.
+
+``torchrun --nproc_per_node=K -m d2coplan.train ...`` starts K processes with ``RANK``,
+``WORLD_SIZE``, ``LOCAL_RANK`` and the rendezvous in their environment. :func:`process_group`
+joins them into one group (``nccl`` when the run is on CUDA, else ``gloo``) and yields a
+:class:`Dist`; :func:`wrap` puts the model in ``DistributedDataParallel``, which averages the
+gradients. Without torchrun every helper here is a no-op on a :class:`Dist` of one rank, so a plain
+``python -m d2coplan.train`` runs exactly as before.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime
+import logging
+import os
+import sys
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.distributed as td
+from torch import nn
+
+TIMEOUT = datetime.timedelta(minutes=60)
+"""How long a rank waits at a collective (e.g. while rank 0 generates the dataset)."""
+
+
+@dataclass(frozen=True)
+class Dist:
+    """Where this process stands: ``rank`` of ``world_size`` (one rank without torchrun)."""
+
+    rank: int = 0
+    world_size: int = 1
+    local_rank: int = 0
+    backend: str | None = None  # gloo | nccl (None: no process group)
+
+    @property
+    def is_main(self) -> bool:
+        """True on rank 0, the only rank that logs, prints and writes files."""
+        return self.rank == 0
+
+    @property
+    def active(self) -> bool:
+        """True when more than one rank trains (the model is wrapped in DDP)."""
+        return self.world_size > 1
+
+
+def launched() -> bool:
+    """True when this process was started by torchrun (``WORLD_SIZE`` and ``RANK`` set)."""
+    return "WORLD_SIZE" in os.environ and "RANK" in os.environ
+
+
+def env_rank() -> int:
+    """This process's rank from torchrun's environment (0 without torchrun)."""
+    return int(os.environ.get("RANK", "0")) if launched() else 0
+
+
+def current() -> Dist:
+    """The :class:`Dist` of the process group already joined (one rank when there is none)."""
+    if not (td.is_available() and td.is_initialized()):
+        return Dist()
+    return Dist(
+        td.get_rank(),
+        td.get_world_size(),
+        int(os.environ.get("LOCAL_RANK", "0")),
+        str(td.get_backend()),
+    )
+
+
+@contextlib.contextmanager
+def process_group(device: torch.device) -> Iterator[tuple[Dist, torch.device]]:
+    """Join torchrun's process group for a run on ``device``; yields ``(dist, device of this rank)``.
+
+    ``nccl`` on CUDA (each rank on ``cuda:LOCAL_RANK``), ``gloo`` on CPU. A group already joined
+    (e.g. by the caller) is used as is and left open; one joined here is destroyed on exit.
+    """
+    if not launched() or int(os.environ["WORLD_SIZE"]) < 1:
+        yield Dist(), device
+        return
+    own = not td.is_initialized()
+    if own:
+        if device.type == "cuda":
+            local = int(os.environ.get("LOCAL_RANK", "0"))
+            torch.cuda.set_device(local)
+            td.init_process_group("nccl", timeout=TIMEOUT, device_id=torch.device("cuda", local))
+        else:
+            td.init_process_group("gloo", timeout=TIMEOUT)
+    dist = current()
+    if device.type == "cuda":
+        device = torch.device("cuda", dist.local_rank)
+    if not dist.is_main:
+        quiet_logging()
+    try:
+        yield dist, device
+    finally:
+        if own:
+            td.destroy_process_group()
+
+
+def quiet_logging() -> None:
+    """On ranks other than 0: warnings and errors only, and no log file (rank 0 writes it)."""
+    root = logging.getLogger()
+    for h in list(root.handlers):
+        if isinstance(h, logging.FileHandler):
+            root.removeHandler(h)
+            h.close()
+    root.setLevel(logging.WARNING)
+
+
+def hydra_overrides(argv: list[str]) -> list[str]:
+    """``argv`` plus, on ranks other than 0, no ``.hydra/`` folder and no log file (rank 0 writes them).
+
+    The user's own ``hydra.output_subdir`` / ``hydra/job_logging`` overrides are kept.
+    """
+    if env_rank() == 0:
+        return argv
+    extra = [
+        f"{key}{value}"
+        for key, value in (("hydra.output_subdir=", "null"), ("hydra/job_logging=", "none"))
+        if not any(a.lstrip("+~").startswith(key) for a in argv)
+    ]
+    return [*argv, *extra]
+
+
+def patch_argv() -> None:
+    """Apply :func:`hydra_overrides` to ``sys.argv`` before ``@hydra.main`` parses it."""
+    sys.argv[:] = [sys.argv[0], *hydra_overrides(sys.argv[1:])]
+
+
+def barrier(dist: Dist) -> None:
+    """Wait until every rank gets here (no-op with one rank)."""
+    if dist.active:
+        td.barrier()
+
+
+def broadcast(obj: Any, dist: Dist) -> Any:
+    """Rank 0's ``obj`` on every rank (picklable objects; no-op with one rank)."""
+    if not dist.active:
+        return obj
+    box = [obj]
+    td.broadcast_object_list(box, src=0)
+    return box[0]
+
+
+def gather(obj: Any, dist: Dist) -> list[Any]:
+    """Every rank's ``obj``, in rank order, on every rank (``[obj]`` with one rank)."""
+    if not dist.active:
+        return [obj]
+    out: list[Any] = [None] * dist.world_size
+    td.all_gather_object(out, obj)
+    return out
+
+
+def shared_dir(path: str | Path, dist: Dist) -> Path:
+    """Rank 0's output folder on every rank.
+
+    Hydra's default run dir is a timestamp, which can differ by a second between ranks; a rank's
+    own folder that differs from rank 0's and is empty is removed.
+    """
+    own = Path(path)
+    main = Path(broadcast(str(own), dist))
+    if main != own and own.is_dir() and not any(own.iterdir()):
+        own.rmdir()
+    return main
+
+
+def shard(index: torch.Tensor, dist: Dist) -> torch.Tensor:
+    """This rank's contiguous ``len(index) // world_size`` entries of ``index`` (long ``[m]``).
+
+    Every rank gets the same count, so every rank takes the same number of steps per epoch (DDP
+    needs that); the last ``len(index) % world_size`` entries are left out. One rank: all of it.
+    """
+    if not dist.active:
+        return index
+    m = len(index) // dist.world_size
+    if m == 0:
+        raise ValueError(
+            f"{len(index)} training scenes cannot be split over world_size={dist.world_size} "
+            "ranks; use more data.n_scenes or fewer ranks (torchrun --nproc_per_node)"
+        )
+    return index[dist.rank * m : (dist.rank + 1) * m]
+
+
+def wrap(model: nn.Module, dist: Dist, device: torch.device) -> nn.Module:
+    """``model`` in ``DistributedDataParallel`` (gradients averaged over ranks); as is with one rank."""
+    if not dist.active:
+        return model
+    ids = [device.index] if device.type == "cuda" else None
+    return nn.parallel.DistributedDataParallel(model, device_ids=ids)
+
+
+def describe(dist: Dist, batch_size: int) -> str:
+    """One line for the log: ranks, backend and the effective batch size."""
+    return (
+        f"data-parallel: {dist.world_size} ranks ({dist.backend}) x batch_size {batch_size} "
+        f"= effective batch {batch_size * dist.world_size} scenes per step"
+    )
