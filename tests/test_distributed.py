@@ -1,0 +1,161 @@
+"""Data-parallel training: shards, the single-process path unchanged, and a real 2-rank gloo run."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from conftest import TINY_TRAIN, TINY_WORLD
+from d2coplan import distributed
+from d2coplan.configs import register_configs
+from d2coplan.distributed import Dist
+from d2coplan.nn import read_checkpoint
+
+register_configs()
+TINY = [*TINY_WORLD, *TINY_TRAIN, "train.threads=1"]
+
+
+def test_shards_are_equal_disjoint_and_deterministic():
+    index = torch.arange(100, 123)  # 23 scenes over 3 ranks: 7 each, 2 left out
+    shards = [distributed.shard(index, Dist(rank=r, world_size=3)) for r in range(3)]
+    assert [len(s) for s in shards] == [7, 7, 7]
+    joined = torch.cat(shards)
+    assert len(set(joined.tolist())) == 21 and set(joined.tolist()) <= set(index.tolist())
+    assert torch.equal(shards[1], distributed.shard(index, Dist(rank=1, world_size=3)))
+    assert torch.equal(distributed.shard(index, Dist()), index)  # one rank: all of it
+    with pytest.raises(ValueError, match="world_size=4"):
+        distributed.shard(torch.arange(3), Dist(rank=0, world_size=4))
+
+
+def test_without_torchrun_everything_is_one_rank(monkeypatch):
+    for key in ("RANK", "WORLD_SIZE", "LOCAL_RANK"):
+        monkeypatch.delenv(key, raising=False)
+    assert not distributed.launched() and distributed.current() == Dist()
+    with distributed.process_group(torch.device("cpu")) as (dist, dev):
+        assert dist == Dist() and not dist.active and dist.is_main and dev.type == "cpu"
+    assert distributed.hydra_overrides(["a=1"]) == ["a=1"]
+    assert distributed.broadcast({"x": 1}, Dist()) == {"x": 1}
+
+
+def test_ranks_other_than_0_write_no_hydra_folder_or_log(monkeypatch):
+    monkeypatch.setenv("WORLD_SIZE", "2")
+    monkeypatch.setenv("RANK", "1")
+    out = distributed.hydra_overrides(["train.epochs=1"])
+    assert out == ["train.epochs=1", "hydra.output_subdir=null", "hydra/job_logging=none"]
+    mine = distributed.hydra_overrides(["hydra/job_logging=stdout"])
+    assert mine == ["hydra/job_logging=stdout", "hydra.output_subdir=null"]
+    monkeypatch.setenv("RANK", "0")
+    assert distributed.hydra_overrides(["train.epochs=1"]) == ["train.epochs=1"]
+
+
+def test_single_process_run_is_the_plain_fit_bit_for_bit(tmp_path, monkeypatch, hydra_conf):
+    """Without torchrun, train_planner trains exactly what the pre-DDP recipe trained."""
+    from hydra import compose
+
+    from d2coplan.hydra_config import load
+    from d2coplan.pipeline import build_model, load_dataset, train_planner, world_of
+    from d2coplan.training import cross_entropy_loss, fit
+
+    for key in ("RANK", "WORLD_SIZE"):
+        monkeypatch.delenv(key, raising=False)
+    over = [*TINY, "train.epochs=2", f"data.cache_dir={tmp_path / 'cache'}"]
+    run = load(compose("config", overrides=over))
+    world = world_of(run.world)
+    metrics = train_planner(world, run.planner, run.data, run.train, tmp_path / "a", run.seed)
+    assert metrics["scale"]["world_size"] == 1 and metrics["scale"]["backend"] is None
+    assert metrics["scale"]["effective_batch_size"] == run.train.batch_size
+    assert metrics["scale"]["n_train"] == metrics["scale"]["n_train_per_rank"] == 18
+
+    # the recipe as it was before data parallelism: whole train split, model seeded by `seed`
+    ds, _, _ = load_dataset(run.data, world, progress=False)
+    tr, va = ds.split("train"), ds.split("val")
+    torch.manual_seed(run.seed)
+    model = build_model(run.planner, world)
+    bs = run.train.batch_size
+    ref = fit(
+        model,
+        cross_entropy_loss(model),
+        lambda g: ds.batches(tr, bs, shuffle=True, generator=g),
+        lambda: ds.batches(va, bs),
+        run.train,
+        tmp_path / "b",
+        seed=run.seed,
+    )
+    assert metrics["val_loss"] == ref.best_val_loss
+    wa = read_checkpoint(tmp_path / "a" / "last.pt")["state"]
+    wb = read_checkpoint(tmp_path / "b" / "last.pt")["state"]
+    assert wa["world_size"] == 1 and "ranks" not in wa
+    for k in wb["model"]:
+        assert torch.equal(wa["model"][k], wb["model"][k]), k
+
+
+def _run(args: list[str], cwd: Path, ranks: int | None) -> subprocess.CompletedProcess:
+    env = dict(os.environ, HYDRA_FULL_ERROR="1", OMP_NUM_THREADS="1")
+    for key in ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT"):
+        env.pop(key, None)
+    launch = [sys.executable, "-m", "d2coplan.train"]
+    if ranks is not None:
+        launch = [
+            sys.executable,
+            "-m",
+            "torch.distributed.run",
+            "--standalone",
+            f"--nproc_per_node={ranks}",
+            "-m",
+            "d2coplan.train",
+        ]
+    return subprocess.run(
+        [*launch, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=240
+    )
+
+
+@pytest.mark.slow
+def test_two_rank_gloo_run_trains_resumes_and_refuses_another_world_size(tmp_path):
+    common = [*TINY, f"data.cache_dir={tmp_path / 'cache'}"]
+    run, ref = tmp_path / "run", tmp_path / "ref"
+    first = _run([*common, f"hydra.run.dir={run}"], tmp_path, ranks=2)
+    assert first.returncode == 0, first.stderr[-3000:]
+    # rank 0 alone writes: one checkpoint, one metrics.json, one table on stdout
+    assert [p.name for p in tmp_path.rglob("planner.pt")] == ["planner.pt"]
+    assert len(list(tmp_path.rglob("metrics.json"))) == 1
+    assert first.stdout.count("| metric | value |") == 1
+    assert "effective batch 16" in first.stdout
+    metrics = json.loads((run / "metrics.json").read_text())
+    scale = metrics["scale"]
+    assert scale["world_size"] == 2 and scale["backend"] == "gloo"
+    assert scale["effective_batch_size"] == 2 * scale["batch_size"] == 16
+    assert scale["n_train_per_rank"] == 9 and scale["n_train"] == 18  # 18 train scenes / 2
+    state = read_checkpoint(run / "last.pt")["state"]
+    assert state["world_size"] == 2 and state["epoch"] == 1
+    gens = [r["generator"] for r in state["ranks"]]
+    assert len(gens) == 2 and not torch.equal(gens[0], gens[1])  # each rank has its own RNG
+
+    # the same ranks continue the run: 2 epochs in all, the second one in this call, and the
+    # weights equal those of an uninterrupted 2-epoch, 2-rank run
+    resumed = _run(
+        [*common, "train.epochs=2", "train.resume=true", f"hydra.run.dir={run}"], tmp_path, 2
+    )
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    again = json.loads((run / "metrics.json").read_text())["scale"]
+    assert again["epochs"] == 2 and again["epochs_this_run"] == 1
+    whole = _run([*common, "train.epochs=2", f"hydra.run.dir={ref}"], tmp_path, ranks=2)
+    assert whole.returncode == 0, whole.stderr[-3000:]
+    a, b = (read_checkpoint(d / "last.pt")["state"] for d in (run, ref))
+    assert a["epoch"] == b["epoch"] == 2
+    assert [h["val_loss"] for h in a["history"]] == [h["val_loss"] for h in b["history"]]
+    for k in a["model"]:
+        assert torch.equal(a["model"][k], b["model"][k]), k
+
+    # another world size is refused, naming both
+    other = _run(
+        [*common, "train.epochs=3", "train.resume=true", f"hydra.run.dir={run}"], tmp_path, None
+    )
+    assert other.returncode != 0
+    assert "world_size=2" in other.stderr and "world_size=1" in other.stderr
+    assert read_checkpoint(run / "last.pt")["state"]["epoch"] == 2  # nothing was overwritten
