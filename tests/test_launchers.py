@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -91,3 +92,36 @@ def test_submitit_local_runs_a_two_job_sweep(tmp_path):
     # two submitit jobs, each in its own process, each with a result
     results = list((sweep / ".submitit").glob("*/*_result.pkl"))
     assert len(results) == 2 and len({r.parent.name for r in results}) == 2
+
+
+@pytest.mark.slow
+def test_submitit_tasks_per_node_2_trains_one_model_with_two_ddp_ranks(tmp_path):
+    sweep = tmp_path / "sweep"
+    env = dict(os.environ, HYDRA_FULL_ERROR="1", OMP_NUM_THREADS="1")
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "d2coplan.train",
+            "--multirun",
+            "hydra/launcher=local_submitit",
+            "hydra.launcher.tasks_per_node=2",
+            *TINY_WORLD,
+            *TINY_TRAIN,
+            "train.threads=1",
+            f"data.cache_dir={tmp_path / 'cache'}",
+            f"hydra.sweep.dir={sweep}",
+        ],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert len(list(sweep.rglob("metrics.json"))) == 1  # one job, two tasks, rank 0 writes
+    scale = json.loads((sweep / "0" / "metrics.json").read_text())["scale"]
+    assert scale["world_size"] == 2 and scale["effective_batch_size"] == 16
+    assert len(read_checkpoint(sweep / "0" / "last.pt")["state"]["ranks"]) == 2
+    logs = [p.read_text() for p in (sweep / ".submitit").glob("*/*_log.out")]
+    assert len(logs) == 2 and sum("| metric | value |" in t for t in logs) == 1

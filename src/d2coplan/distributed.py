@@ -53,6 +53,21 @@ def launched() -> bool:
     return "WORLD_SIZE" in os.environ and "RANK" in os.environ
 
 
+def from_submitit() -> bool:
+    """In a submitit job of several tasks (``hydra.launcher.tasks_per_node=K``), export the
+    ``env://`` variables of its tasks (``RANK``, ``WORLD_SIZE``, ``MASTER_ADDR``...) through
+    ``submitit.helpers.TorchDistributedEnvironment``; True when it did. A no-op under torchrun."""
+    if launched() or "SUBMITIT_EXECUTOR" not in os.environ:
+        return False
+    import submitit
+
+    if submitit.JobEnvironment().num_tasks < 2:
+        return False
+    # every task sees all the node's GPUs and takes cuda:LOCAL_RANK (as under torchrun)
+    submitit.helpers.TorchDistributedEnvironment().export(set_cuda_visible_devices=False)
+    return True
+
+
 def env_rank() -> int:
     """This process's rank from torchrun's environment (0 without torchrun)."""
     return int(os.environ.get("RANK", "0")) if launched() else 0
@@ -76,7 +91,9 @@ def process_group(device: torch.device) -> Iterator[tuple[Dist, torch.device]]:
 
     ``nccl`` on CUDA (each rank on ``cuda:LOCAL_RANK``), ``gloo`` on CPU. A group already joined
     (e.g. by the caller) is used as is and left open; one joined here is destroyed on exit.
+    The ranks come from torchrun, or from the tasks of a submitit job (:func:`from_submitit`).
     """
+    from_submitit()
     if not launched() or int(os.environ["WORLD_SIZE"]) < 1:
         yield Dist(), device
         return

@@ -8,7 +8,7 @@ defaults:
 
 timeout_min: 60  # wall-clock limit per job in minutes (submitit kills the job after it)
 nodes: 1  # local jobs run on this machine
-tasks_per_node: 1  # processes per job: one Hydra job = one process
+tasks_per_node: 1  # processes per job; K trains one model with K DDP ranks (gloo on CPU)
 gpus_per_node: 0  # GPUs given to each job (CUDA_VISIBLE_DEVICES); 0 on a CPU machine
 cpus_per_task: 1  # what a job declares; cores are not pinned, so also set train.threads
 mem_gb: null  # memory a job declares (not enforced by the local executor)

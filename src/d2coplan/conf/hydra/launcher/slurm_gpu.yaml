@@ -11,9 +11,9 @@ partition: null  # Slurm partition with GPUs (most clusters require one: hydra.l
 account: null  # Slurm account to charge, where the cluster asks for one
 qos: null  # quality of service, where the cluster uses them
 constraint: null  # node features, e.g. a100 or h100 to pick a GPU type
-nodes: 1  # nodes per job: one (data parallel within a node runs under torchrun, see README)
-tasks_per_node: 1  # processes per node: one Hydra job = one process
-gpus_per_node: 1  # GPUs per node: the run takes cuda:0 with device=auto
+nodes: 1  # nodes per job (every node runs tasks_per_node ranks; the run dir must be on a shared disk)
+tasks_per_node: 1  # processes per node; K (with gpus_per_node=K) trains one model with DDP, a rank per GPU
+gpus_per_node: 1  # GPUs per node: rank r takes cuda:<local rank r> with device=auto
 cpus_per_task: 8  # CPU cores per process: dataset generation (Expert labels) and batching
 mem_gb: 64  # host memory per node in GB (the paper's 40 000 scenes take 52 MiB; batches more)
 timeout_min: 1440  # wall-clock limit per job in minutes (24 h; paper scale is 1 500 epochs)
