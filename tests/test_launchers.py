@@ -45,6 +45,17 @@ def test_preset_composes_with_its_plugin_and_the_optuna_sweeper(hydra_conf, name
 
 
 @pytest.mark.parametrize("name", sorted(PRESETS))
+def test_table_one_runs_as_parallel_jobs_of_any_preset(hydra_conf, name):
+    """README: Table I's three trainings as three jobs of a launcher, the table callback kept."""
+    over = ["experiment=generalization_robots", f"hydra/launcher={name}"]
+    cfg = compose("config", overrides=over, return_hydra_config=True)
+    assert cfg.hydra.launcher._target_ == PRESETS[name]
+    assert cfg.hydra.mode.name == "MULTIRUN"
+    assert str(cfg.hydra.sweeper.params["data.n_robots"]) == "10,20,30"
+    assert "generalization_table" in cfg.hydra.callbacks
+
+
+@pytest.mark.parametrize("name", sorted(PRESETS))
 def test_preset_keys_are_typed_by_the_plugin_schema(hydra_conf, name):
     with pytest.raises(ConfigCompositionException):
         compose(
