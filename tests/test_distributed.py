@@ -159,3 +159,19 @@ def test_two_rank_gloo_run_trains_resumes_and_refuses_another_world_size(tmp_pat
     assert other.returncode != 0
     assert "world_size=2" in other.stderr and "world_size=1" in other.stderr
     assert read_checkpoint(run / "last.pt")["state"]["epoch"] == 2  # nothing was overwritten
+
+
+def test_mapper_training_under_torchrun_is_refused_before_any_work(
+    tmp_path, monkeypatch, hydra_conf
+):
+    from hydra import compose
+
+    from d2coplan.hydra_config import load
+    from d2coplan.pipeline import run_regime
+
+    monkeypatch.setenv("WORLD_SIZE", "2")
+    monkeypatch.setenv("RANK", "0")
+    run = load(compose("config", overrides=[*TINY, "mapper=dmp"]))
+    with pytest.raises(ValueError, match="mapper=dmp trains in one process"):
+        run_regime(run, tmp_path / "out")
+    assert not (tmp_path / "out").exists()

@@ -68,6 +68,12 @@ def from_submitit() -> bool:
     return True
 
 
+def requested_world_size() -> int:
+    """The number of ranks this process was started among (torchrun or submitit tasks; else 1)."""
+    from_submitit()
+    return int(os.environ["WORLD_SIZE"]) if launched() else 1
+
+
 def env_rank() -> int:
     """This process's rank from torchrun's environment (0 without torchrun)."""
     return int(os.environ.get("RANK", "0")) if launched() else 0

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import time
 from pathlib import Path
 from typing import Any
@@ -292,10 +291,11 @@ def run_regime(cfg: Any, output_dir: str | Path, data: Any = None) -> dict[str, 
 
     from .regimes import format_metrics, make_context, run_context
 
-    if distributed.launched() and int(os.environ["WORLD_SIZE"]) > 1:
+    if distributed.requested_world_size() > 1:
         raise ValueError(
             f"mapper={cfg.mapper.name} trains in one process; data-parallel training "
-            "(torchrun) covers mapper=oracle only: run it without torchrun"
+            "(torchrun, hydra.launcher.tasks_per_node>1) covers mapper=oracle only: "
+            "run it in one process"
         )
 
     world = world_of(cfg.world)

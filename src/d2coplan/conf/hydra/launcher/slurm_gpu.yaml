@@ -12,7 +12,7 @@ account: null  # Slurm account to charge, where the cluster asks for one
 qos: null  # quality of service, where the cluster uses them
 constraint: null  # node features, e.g. a100 or h100 to pick a GPU type
 nodes: 1  # nodes per job (every node runs tasks_per_node ranks; the run dir must be on a shared disk)
-tasks_per_node: 1  # processes per node; K (with gpus_per_node=K) trains one model with DDP, a rank per GPU
+tasks_per_node: 1  # processes per node; K (with gpus_per_node=K): d2coplan.train trains one model on K DDP ranks
 gpus_per_node: 1  # GPUs per node: rank r takes cuda:<local rank r> with device=auto
 cpus_per_task: 8  # CPU cores per process: dataset generation (Expert labels) and batching
 mem_gb: 64  # host memory per node in GB (the paper's 40 000 scenes take 52 MiB; batches more)
