@@ -87,7 +87,8 @@ class Trainer:
         dist: the ranks of a data-parallel run (:mod:`d2coplan.distributed`; default one rank).
             ``loss_fn`` must then call the DDP-wrapped model; rank ``r`` seeds with ``seed + r``,
             rank 0 alone writes files and logs, every rank's RNG state goes into ``last.pt``,
-            and a resume with another world size is refused.
+            and a resume with another world size is refused. The logged training loss and
+            accuracy are rank 0's (its shard); every rank validates on the whole split.
     """
 
     def __init__(
