@@ -127,6 +127,7 @@ def compose_config(overrides: Sequence[str] = ()) -> Config:
 
 _BARE = re.compile(r"[\w./\-+:@]+")
 
+
 def override(key: str, value: Any) -> str:
     """A Hydra command-line override ``key=value`` (``None`` as ``null``; other strings quoted
     unless they are plain words or paths)."""
