@@ -33,7 +33,7 @@ wheel-check: $(STAMP)
 	build/wheel-venv/bin/python -m pip install --quiet torch==2.13.0
 	build/wheel-venv/bin/python -m pip install --quiet dist/*.whl
 	cd build && wheel-venv/bin/python -m d2coplan.train --cfg job > wheel-config.txt
-	grep -q "_target_: d2coplan.nn.CropMapEncoder" build/wheel-config.txt
+	grep -q "_target_: d2coplan.nn.CountEncoder" build/wheel-config.txt
 	@echo "wheel-check: the installed wheel composes the default config"
 
 clean-venv:

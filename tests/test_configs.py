@@ -96,10 +96,15 @@ def test_every_option_composes(hydra_conf, group, option):
 def test_defaults_list_is_the_table_of_contents(hydra_conf):
     cfg = _compose()
     assert cfg.planner.name == "d2coplan" and cfg.mapper.name == "oracle"
-    assert cfg.planner.encoder._target_ == "d2coplan.nn.CropMapEncoder"
+    assert cfg.planner.encoder._target_ == "d2coplan.nn.CountEncoder"  # the default recipe
+    assert cfg.planner.gnn.edges._target_ == "d2coplan.nn.PairOverlaps"
     assert cfg.evaluate.kind == "scaling"
-    assert cfg.planner.gnn.layer._target_ == "d2coplan.nn.GraphFilter"
+    assert cfg.planner.gnn.layer._target_ == "d2coplan.nn.GreedyConv"
     assert cfg.planner.gnn.layer._partial_ is True
+    paper = _compose(["experiment=paper"]).planner
+    assert paper.gnn.layer._target_ == "d2coplan.nn.GraphFilter" and paper.gnn.edges is None
+    assert paper.encoder._target_ == "d2coplan.nn.FullMapEncoder"
+    assert list(paper.gnn.features) == [512, 128]
     assert {"seed", "device"} <= set(cfg)
 
 
@@ -205,6 +210,7 @@ def test_every_layer_option_builds_a_working_d2coplan(hydra_conf, layer):
         [
             f"planner/gnn/layer={layer}",
             "planner.gnn.features=[8,4]",
+            "planner/encoder=crop",
             "planner.encoder.channels=[2,2,2]",
             "planner.gnn.k_hops=2",
         ]

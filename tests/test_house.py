@@ -23,11 +23,7 @@ ENTRY_POINTS = {"train.py", "evaluate.py", "data/__main__.py", "export.py"}
 LOADER = {"hydra_config.py", "configs.py"}
 """The loader and the ConfigStore registration."""
 
-PENDING = {
-    "pipeline.py": "_spec converts an OmegaConf node handed to build_model",
-    "nn/model.py": "D2CoPlan converts an OmegaConf part node",
-    "nn/specs.py": "plain() converts OmegaConf containers for checkpoints",
-}
+PENDING: dict[str, str] = {}
 """Files other engineers are editing now that still convert an OmegaConf node passed in by a
 caller; each entry goes when its file stops doing so (see the test below that says when)."""
 
@@ -168,10 +164,11 @@ def test_patched_checks_converts_and_copies(config) -> None:
         patched(config.data, {"n_scenes": 2}, "data")
 
 
-def test_patched_switches_a_component_to_the_schema_of_its_new_target(config) -> None:
-    from d2coplan.hydra_config import patched
+def test_patched_switches_a_component_to_the_schema_of_its_new_target(hydra_conf) -> None:
+    from d2coplan.hydra_config import compose_config, patched
     from d2coplan.nn.configs import EncoderConfig, FullEncoderConfig
 
+    config = compose_config(["planner/encoder=crop"])
     assert type(config.planner.encoder) is EncoderConfig
     full = "d2coplan.nn.FullMapEncoder"
     planner = patched(

@@ -20,7 +20,7 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
-from .nn.configs import ENCODER_CONFIGS, LAYER_CONFIGS
+from .nn.configs import EDGE_CONFIGS, ENCODER_CONFIGS, LAYER_CONFIGS
 from .paths import CONFIG_DIR
 from .paths import resolve_path as resolve_path
 from .planners.base import PLANNER_SCHEMAS
@@ -67,8 +67,13 @@ class DataSchema:
     seed: int = 0
     cache_dir: str | None = None
     chunk: int = 2000
+    fresh_per_epoch: int | None = None  # train on this many new labelled scenes each epoch
 
     def __post_init__(self) -> None:
+        if self.fresh_per_epoch is not None and self.fresh_per_epoch < 1:
+            raise ValueError(
+                f"data.fresh_per_epoch={self.fresh_per_epoch} is out of range; allowed: >= 1 or null"
+            )
         for name, low in (("n_scenes", 5), ("n_robots", 1), ("chunk", 1)):
             v = getattr(self, name)
             if v < low:
@@ -110,6 +115,7 @@ def schemas() -> dict[tuple[str | None, str], type]:
     out.update({("planner", f"{k}_schema"): v for k, v in PLANNER_SCHEMAS.items()})
     out.update({("planner/encoder", f"{k}_schema"): v for k, v in ENCODER_CONFIGS.items()})
     out.update({("planner/gnn/layer", f"{k}_schema"): v for k, v in LAYER_CONFIGS.items()})
+    out.update({("planner/gnn/edges", f"{k}_schema"): v for k, v in EDGE_CONFIGS.items()})
     out.update({("mapper", f"{k}_schema"): v for k, v in MAPPERS.items()})
     out.update({("regime", f"{k}_schema"): v.config for k, v in REGIMES.items()})
     out.update({("evaluate", f"{k}_schema"): v.config for k, v in EXPERIMENTS.items()})

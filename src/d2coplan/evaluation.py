@@ -93,3 +93,95 @@ def scenes_of(dataset: Any, index: torch.Tensor, batch_size: int):
         idx = index[i : i + batch_size]
         scenes: Scenes = dataset.scenes(idx)
         yield scenes, dataset.actions(idx)
+
+
+@torch.no_grad()
+def score_test(
+    model, world, dataset, index: torch.Tensor, batch_size: int, device, seed: int = 0
+) -> dict[str, Any]:
+    """Accuracy vs Expert labels and coverage ratios vs Expert on scenes ``index`` of ``dataset``.
+
+    A ratio is the mean over scenes of (planner coverage / Expert coverage); D2CoPlan acts by the
+    argmax of its logits, exactly as :class:`~d2coplan.planners.LearnedPlanner` does. The
+    D2CoPlan - DG difference of the per-scene ratios carries a paired bootstrap 95 % interval.
+    """
+    from .data import scenes_to_batch
+    from .planners import DecentralizedGreedy, RandomPlanner
+
+    model.eval()
+    dg, rnd = DecentralizedGreedy(world), RandomPlanner(world, seed=seed)
+    sums = {"d2coplan": 0.0, "dg": 0.0, "random": 0.0}
+    cov_sum = {"expert": 0.0, "d2coplan": 0.0, "dg": 0.0, "random": 0.0}
+    per: dict[str, list[float]] = {"d2coplan": [], "dg": [], "random": []}
+    correct = total = 0
+    loss_sum = 0.0
+    for i in range(0, len(index), batch_size):
+        idx = index[i : i + batch_size]
+        scenes, labels = dataset.scenes(idx), dataset.actions(idx)
+        batch = scenes_to_batch(world, scenes, labels).to(device)
+        logits = model(batch)
+        loss_sum += float(torch.nn.functional.cross_entropy(logits, batch.y, reduction="sum"))
+        pred = logits.argmax(-1).cpu().view_as(labels)
+        correct += int((pred == labels).sum())
+        total += labels.numel()
+        expert = coverage(world, scenes, labels).double().clamp_min(1)
+        cov_sum["expert"] += float(expert.sum())
+        for name, acts in (("d2coplan", pred), ("dg", dg(scenes)), ("random", rnd(scenes))):
+            c = coverage(world, scenes, acts).double()
+            sums[name] += float((c / expert).sum())
+            cov_sum[name] += float(c.sum())
+            per[name] += (c / expert).tolist()
+    n = max(1, len(index))
+    ci = paired_bootstrap(per["d2coplan"], per["dg"], seed=seed)
+    return {
+        "test_loss": loss_sum / max(1, total),
+        "test_accuracy": correct / max(1, total),
+        "coverage_ratio_vs_expert": sums["d2coplan"] / n,
+        "dg_coverage_ratio_vs_expert": sums["dg"] / n,
+        "random_coverage_ratio_vs_expert": sums["random"] / n,
+        "expert_coverage_mean": cov_sum["expert"] / n,
+        "coverage_mean": cov_sum["d2coplan"] / n,
+        "dg_coverage_mean": cov_sum["dg"] / n,
+        "random_coverage_mean": cov_sum["random"] / n,
+        "d2coplan_minus_dg_ratio": ci,
+    }
+
+
+ROWS = (
+    ("val_loss", "best validation loss"),
+    ("test_accuracy", "test accuracy vs Expert actions"),
+    ("coverage_ratio_vs_expert", "D2CoPlan coverage / Expert"),
+    ("dg_coverage_ratio_vs_expert", "DG coverage / Expert"),
+    ("random_coverage_ratio_vs_expert", "Random coverage / Expert"),
+    ("expert_coverage_mean", "Expert targets covered (mean)"),
+    ("coverage_oracle_expert", "Oracle + Expert targets covered (mean)"),
+    ("coverage_dmp_d2coplan", "DMP + D2CoPlan targets covered (mean)"),
+    ("coverage_dmp_dg", "DMP + DG targets covered (mean)"),
+    ("ratio_dmp_d2coplan", "DMP + D2CoPlan / Oracle + Expert"),
+    ("ratio_dmp_dg", "DMP + DG / Oracle + Expert"),
+    ("map_weighted_ce", "map weighted cross-entropy (test)"),
+    ("map_iou", "map IoU (test)"),
+    ("wall_time_s", "wall time (s)"),
+)
+"""Headline metrics of a run and their labels."""
+
+INTERVALS = (
+    ("d2coplan_minus_dg_ratio", "D2CoPlan - DG (coverage / Expert), 95 % CI"),
+    ("dmp_d2coplan_minus_dmp_dg", "DMP + D2CoPlan - DMP + DG (targets), 95 % CI"),
+)
+
+
+def format_table(metrics: dict[str, Any]) -> str:
+    """Markdown table of the headline numbers of a run (with paired intervals where present)."""
+    lines = ["| metric | value |", "|---|---|"]
+    for key, label in ROWS:
+        if key in metrics and isinstance(metrics[key], int | float):
+            lines.append(f"| {label} | {metrics[key]:.4f} |")
+    for key, label in INTERVALS:
+        if isinstance(metrics.get(key), dict):
+            lines.append(f"| {label} | {format_interval(metrics[key])} |")
+    scale = metrics.get("scale")
+    if isinstance(scale, dict):
+        desc = ", ".join(f"{k}={v}" for k, v in scale.items())
+        lines.append(f"| scale | {desc} |")
+    return "\n".join(lines)

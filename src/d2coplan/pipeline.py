@@ -1,6 +1,6 @@
 """The library behind ``python -m d2coplan.train``: typed configs in, a trained and scored planner out.
 
-Nothing here reads a ``DictConfig``: the loader (:mod:`d2coplan.hydra_config`) turns the composed
+Nothing here reads Hydra configs: the loader (:mod:`d2coplan.hydra_config`) turns the composed
 config into the typed :class:`~d2coplan.configs.Config`, and these functions take its parts.
 """
 
@@ -15,13 +15,14 @@ from typing import Any
 import torch
 
 from . import distributed
-from .data import load_or_generate, scenes_to_batch
-from .evaluation import format_interval, paired_bootstrap
+from .data import load_or_generate
+from .evaluation import format_table as format_table  # re-exported for the entry point
+from .evaluation import paired_bootstrap, score_test
 from .io import atomic_write_json
 from .nn import D2CoPlan, save_checkpoint
 from .paths import resolve_path
 from .training import TrainConfig, cross_entropy_loss, fit
-from .world import WorldConfig, coverage
+from .world import WorldConfig
 
 PLANNER_FILE = "planner.pt"
 METRICS_FILE = "metrics.json"
@@ -46,33 +47,35 @@ def world_of(node: Any) -> WorldConfig:
 
 
 def _spec(node: Any) -> dict[str, Any]:
-    """A component node (schema object, mapping or DictConfig) as a plain ``_target_`` spec."""
+    """A component node (schema object or mapping) as a plain ``_target_`` spec."""
+    from .nn.specs import plain_data
+
     if dataclasses.is_dataclass(node):
         return dataclasses.asdict(node)
-    if type(node).__module__.startswith("omegaconf"):
-        from omegaconf import OmegaConf
-
-        return OmegaConf.to_container(node, resolve=True)  # type: ignore[return-value]
-    return dict(node)
+    return plain_data(node)
 
 
 def build_model(planner: Any, world: WorldConfig) -> D2CoPlan:
-    """The D2CoPlan of a ``planner`` config (its encoder, graph layer and head nodes) for ``world``.
+    """The D2CoPlan of a ``planner`` config (its encoder, graph layer, edge and head nodes) for ``world``.
 
     The config is the user's own, so the modules its targets name are trusted for this build
     (each target is still checked against its kind's base class before it is called).
     """
-    parts = {
-        k: _spec(getattr(planner, k) if hasattr(planner, k) else planner[k])
-        for k in ("encoder", "head")
-    }
     gnn = planner.gnn
-    parts["layer"] = _spec(gnn.layer)
+    parts = {
+        "encoder": _spec(planner.encoder),
+        "head": _spec(planner.head),
+        "layer": _spec(gnn.layer),
+    }
+    edges = getattr(gnn, "edges", None)
+    if edges is not None:
+        parts["edges"] = _spec(edges)
     trusted = sorted({str(p["_target_"]).rpartition(".")[0] for p in parts.values()})
     return D2CoPlan(
         grid=int(world.grid),
         step=int(world.step),
         sensing_range=int(world.sensing_range),
+        comm_range=float(world.comm_range),
         gnn_features=[int(f) for f in gnn.features],
         k_hops=int(gnn.k_hops),
         dropout=float(planner.dropout),
@@ -94,55 +97,28 @@ def load_dataset(data: Any, world: WorldConfig, progress: bool = True):
     )
 
 
-@torch.no_grad()
-def score_test(
-    model, world, dataset, index: torch.Tensor, batch_size: int, device, seed: int = 0
-) -> dict[str, Any]:
-    """Accuracy vs Expert labels and coverage ratios vs Expert on scenes ``index`` of ``dataset``.
+FRESH_EPOCHS = 1 << 16
+"""Distinct epochs of fresh scenes before their seed stream repeats (2**16 x chunks per epoch)."""
 
-    A ratio is the mean over scenes of (planner coverage / Expert coverage); D2CoPlan acts by the
-    argmax of its logits, exactly as :class:`~d2coplan.planners.LearnedPlanner` does. The
-    D2CoPlan - DG difference of the per-scene ratios carries a paired bootstrap 95 % interval.
+
+def fresh_batches(world: WorldConfig, data: Any, batch_size: int):
+    """``train_batches(generator)`` that labels ``data.fresh_per_epoch`` new scenes every epoch.
+
+    The scenes come from the ``fresh_data`` seed stream (never the cached val/test scenes), at a
+    block drawn from the shuffle generator, so a resumed run redraws exactly the same epochs.
     """
-    from .planners import DecentralizedGreedy, RandomPlanner
+    from .data import generate
 
-    model.eval()
-    dg, rnd = DecentralizedGreedy(world), RandomPlanner(world, seed=seed)
-    sums = {"d2coplan": 0.0, "dg": 0.0, "random": 0.0}
-    cov_sum = {"expert": 0.0, "d2coplan": 0.0, "dg": 0.0, "random": 0.0}
-    per: dict[str, list[float]] = {"d2coplan": [], "dg": [], "random": []}
-    correct = total = 0
-    loss_sum = 0.0
-    for i in range(0, len(index), batch_size):
-        idx = index[i : i + batch_size]
-        scenes, labels = dataset.scenes(idx), dataset.actions(idx)
-        batch = scenes_to_batch(world, scenes, labels).to(device)
-        logits = model(batch)
-        loss_sum += float(torch.nn.functional.cross_entropy(logits, batch.y, reduction="sum"))
-        pred = logits.argmax(-1).cpu().view_as(labels)
-        correct += int((pred == labels).sum())
-        total += labels.numel()
-        expert = coverage(world, scenes, labels).double().clamp_min(1)
-        cov_sum["expert"] += float(expert.sum())
-        for name, acts in (("d2coplan", pred), ("dg", dg(scenes)), ("random", rnd(scenes))):
-            c = coverage(world, scenes, acts).double()
-            sums[name] += float((c / expert).sum())
-            cov_sum[name] += float(c.sum())
-            per[name] += (c / expert).tolist()
-    n = max(1, len(index))
-    ci = paired_bootstrap(per["d2coplan"], per["dg"], seed=seed)
-    return {
-        "test_loss": loss_sum / max(1, total),
-        "test_accuracy": correct / max(1, total),
-        "coverage_ratio_vs_expert": sums["d2coplan"] / n,
-        "dg_coverage_ratio_vs_expert": sums["dg"] / n,
-        "random_coverage_ratio_vs_expert": sums["random"] / n,
-        "expert_coverage_mean": cov_sum["expert"] / n,
-        "coverage_mean": cov_sum["d2coplan"] / n,
-        "dg_coverage_mean": cov_sum["dg"] / n,
-        "random_coverage_mean": cov_sum["random"] / n,
-        "d2coplan_minus_dg_ratio": ci,
-    }
+    n, chunk = int(data.fresh_per_epoch), int(data.chunk)
+    per_epoch = -(-n // chunk)
+
+    def batches(g: torch.Generator):
+        block = int(torch.randint(0, FRESH_EPOCHS, (1,), generator=g))
+        ds = generate(world, n, int(data.n_robots), seed=int(data.seed), chunk=chunk,
+                      progress=False, purpose="fresh_data", first_chunk=block * per_epoch)  # fmt: skip
+        return ds.batches(torch.arange(n), batch_size, shuffle=True, generator=g)
+
+    return batches
 
 
 def train_planner(
@@ -207,10 +183,14 @@ def _train_planner(
     if dist.active and dist.is_main:
         print(distributed.describe(dist, bs), flush=True)
     data_key = {k: v for k, v in _spec(data).items() if k != "cache_dir"}
+    if getattr(data, "fresh_per_epoch", None):  # new labelled scenes each epoch (per rank)
+        train_source = fresh_batches(world, data, bs)
+    else:
+        train_source = lambda g: dataset.batches(rank_idx, bs, shuffle=True, generator=g)  # noqa: E731
     result = fit(
         model,
         cross_entropy_loss(net),
-        lambda g: dataset.batches(rank_idx, bs, shuffle=True, generator=g),
+        train_source,
         lambda: dataset.batches(val_idx, bs),
         train,
         output_dir,
@@ -244,6 +224,7 @@ def _train_planner(
                 "n_scenes": len(dataset),
                 "n_train": len(rank_idx) * dist.world_size,
                 "n_train_per_rank": len(rank_idx),
+                "fresh_scenes_per_epoch": getattr(data, "fresh_per_epoch", None),
                 "n_val": len(val_idx),
                 "n_test": len(test_idx),
                 "n_test_scored": len(scored),
@@ -271,7 +252,9 @@ def _train_planner(
 def _encoder_name(model: D2CoPlan) -> str:
     """``crop`` / ``full`` for the shipped encoders, else the class name."""
     name = type(model.encoder).__name__
-    return {"CropMapEncoder": "crop", "FullMapEncoder": "full"}.get(name, name)
+    return {"CropMapEncoder": "crop", "FullMapEncoder": "full", "CountEncoder": "counts"}.get(
+        name, name
+    )
 
 
 def load_planner(path: str | Path, world: WorldConfig, trusted_modules=()) -> D2CoPlan:
@@ -331,43 +314,3 @@ def write_metrics(metrics: dict[str, Any], output_dir: str | Path) -> Path:
     path = Path(output_dir) / METRICS_FILE
     atomic_write_json(metrics, path)
     return path
-
-
-ROWS = (
-    ("val_loss", "best validation loss"),
-    ("test_accuracy", "test accuracy vs Expert actions"),
-    ("coverage_ratio_vs_expert", "D2CoPlan coverage / Expert"),
-    ("dg_coverage_ratio_vs_expert", "DG coverage / Expert"),
-    ("random_coverage_ratio_vs_expert", "Random coverage / Expert"),
-    ("expert_coverage_mean", "Expert targets covered (mean)"),
-    ("coverage_oracle_expert", "Oracle + Expert targets covered (mean)"),
-    ("coverage_dmp_d2coplan", "DMP + D2CoPlan targets covered (mean)"),
-    ("coverage_dmp_dg", "DMP + DG targets covered (mean)"),
-    ("ratio_dmp_d2coplan", "DMP + D2CoPlan / Oracle + Expert"),
-    ("ratio_dmp_dg", "DMP + DG / Oracle + Expert"),
-    ("map_weighted_ce", "map weighted cross-entropy (test)"),
-    ("map_iou", "map IoU (test)"),
-    ("wall_time_s", "wall time (s)"),
-)
-"""Headline metrics of a run and their labels."""
-
-INTERVALS = (
-    ("d2coplan_minus_dg_ratio", "D2CoPlan - DG (coverage / Expert), 95 % CI"),
-    ("dmp_d2coplan_minus_dmp_dg", "DMP + D2CoPlan - DMP + DG (targets), 95 % CI"),
-)
-
-
-def format_table(metrics: dict[str, Any]) -> str:
-    """Markdown table of the headline numbers of a run (with paired intervals where present)."""
-    lines = ["| metric | value |", "|---|---|"]
-    for key, label in ROWS:
-        if key in metrics and isinstance(metrics[key], int | float):
-            lines.append(f"| {label} | {metrics[key]:.4f} |")
-    for key, label in INTERVALS:
-        if isinstance(metrics.get(key), dict):
-            lines.append(f"| {label} | {format_interval(metrics[key])} |")
-    scale = metrics.get("scale")
-    if isinstance(scale, dict):
-        desc = ", ".join(f"{k}={v}" for k, v in scale.items())
-        lines.append(f"| scale | {desc} |")
-    return "\n".join(lines)

@@ -2,9 +2,11 @@
 a generator seed, even when the user gives them the same seed.
 
 Item ``i`` of stream ``purpose`` seeded by ``seed`` uses the generator seed
-``(PURPOSES[purpose] << 60) + (seed * 1 000 003 + i) mod 2**60``. The static training data keeps
+``seed * 1 000 003 + i + PURPOSES[purpose] * 2**28``. torch's CPU generator (MT19937) keeps only
+the low 32 bits of a seed, so the streams are told apart there: for one user seed, items
+``i < 2**28`` of different purposes never share those 32 bits. The static training data keeps
 ``PURPOSES["static_data"] = 0`` and its historical formula ``seed * 1 000 003 + i`` unchanged, so
-existing datasets keep their bytes; every other purpose lives in its own ``2**60`` block.
+existing datasets keep their bytes.
 """
 
 from __future__ import annotations
@@ -21,19 +23,21 @@ PURPOSES: dict[str, int] = {
     "generalization": 3,
     "rollout": 4,
     "closed_loop": 5,
+    "fresh_data": 6,
 }
-"""Stream ids; ids stay <= 14 so that no block wraps onto a negative static seed."""
+"""Stream ids (at most 16: each owns ``2**28`` consecutive low-32-bit seeds)."""
+
+BLOCK = 1 << 28
+"""Items per stream before two streams of one seed could meet (torch keeps 32 seed bits)."""
 
 
 def stream_seed(purpose: str, seed: int, index: int = 0) -> int:
     """The generator seed of item ``index`` of stream ``purpose`` (an int in torch's seed range)."""
     if purpose not in PURPOSES:
         raise ValueError(f"purpose={purpose!r} is unknown; allowed: {sorted(PURPOSES)}")
-    base = int(seed) * SEED_STRIDE + int(index)
-    block = PURPOSES[purpose]
-    if block == 0:
-        return base
-    return (block << 60) + base % (1 << 60)
+    if not 0 <= int(index) < BLOCK:
+        raise ValueError(f"index={index} is out of range; allowed: [0, {BLOCK - 1}]")
+    return int(seed) * SEED_STRIDE + int(index) + PURPOSES[purpose] * BLOCK
 
 
 def stream_generator(purpose: str, seed: int, index: int = 0) -> torch.Generator:

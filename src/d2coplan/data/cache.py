@@ -179,11 +179,12 @@ def generate_chunks(
     purpose: str = "static_data",
     parts_dir: Path | None = None,
     parts_key: str = "",
+    first_chunk: int = 0,
 ) -> list[torch.Tensor]:
     """Run ``make(m, generator)`` on chunks of ``chunk`` items and concatenate its tensors.
 
     Chunk ``c`` has its own generator, :func:`d2coplan.seeds.stream_seed` ``(purpose, seed, c)``
-    (a stream of its own per purpose), so the result does not depend on
+    (a stream of its own per purpose; ``first_chunk`` shifts ``c``), so the result does not depend on
     what ran before nor on ``workers`` (threads that run chunks side by side; torch releases the GIL,
     which keeps both cores busy through single-threaded kernels too).
 
@@ -195,7 +196,7 @@ def generate_chunks(
     check_int_arg("chunk", chunk, 1)
     workers = workers or min(2, os.cpu_count() or 1)
     sizes = [min(chunk, n_items - s) for s in range(0, n_items, chunk)]
-    seeds = [stream_seed(purpose, seed, c) for c in range(len(sizes))]
+    seeds = [stream_seed(purpose, seed, first_chunk + c) for c in range(len(sizes))]
     done: dict[int, Sequence[torch.Tensor]] = {}
     if parts_dir is not None:
         done.update(_load_parts(parts_dir, parts_key, sizes))

@@ -129,12 +129,15 @@ def generate(
     labeler=None,
     workers: int | None = None,
     parts_dir: str | os.PathLike | None = None,
+    purpose: str = "static_data",
+    first_chunk: int = 0,
 ) -> SceneDataset:
     """Sample scenes and label them with the Expert, ``chunk`` scenes at a time (chunk ``c`` seeded
     by ``(seed, c)``, on ``workers`` threads; see :func:`~d2coplan.data.cache.generate_chunks`).
 
     ``parts_dir`` keeps finished chunks (keyed by :func:`cache_key`), so an interrupted call
-    resumes from them; it is only for the Expert's labels.
+    resumes from them; it is only for the Expert's labels. ``purpose`` and ``first_chunk`` pick
+    the seed stream (:mod:`d2coplan.seeds`): e.g. ``fresh_data`` for new training scenes per epoch.
     """
     from ..planners import Expert
 
@@ -157,6 +160,8 @@ def generate(
         workers,
         parts_dir=None if parts_dir is None else Path(parts_dir),
         parts_key=cache_key(config, n_scenes, n_robots, seed, chunk) if parts_dir else "",
+        purpose=purpose,
+        first_chunk=first_chunk,
     )
     if parts:
         t, r, y = parts

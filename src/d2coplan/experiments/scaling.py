@@ -37,6 +37,7 @@ import torch
 from ..io import atomic_write_text
 from ..paths import resolve_path
 from ..pipeline import resolve_device, train_planner, world_of
+from ..seeds import stream_generator
 
 if TYPE_CHECKING:
     from ..configs import Config
@@ -185,7 +186,7 @@ def run(config: Config, output_dir: str | Path) -> dict[str, Any]:
     cov: dict[str, dict[int, list[float]]] = {p: {} for p in names}
     times: dict[str, dict[str, dict[int, float]]] = {c: {p: {} for p in names} for c in CONVENTIONS}
     for n in ns:
-        g = torch.Generator().manual_seed(int(ev.seed) * 1_000_003 + n)
+        g = stream_generator("scaling", ev.seed, n)  # never the training chunks' seeds
         scenes = sample_scenes(world, int(ev.trials), n, g)
         expert_acts = _in_batches(planners["expert"], scenes, int(ev.batch_size))
         expert_cov = coverage(world, scenes, expert_acts)

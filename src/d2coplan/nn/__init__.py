@@ -8,12 +8,15 @@ from .checkpoint import (
     save_checkpoint,
     write_checkpoint,
 )
+from .counts import CountEncoder, FootprintCounts, PairOverlaps
 from .dmp import DMP, DMPPlanner, map_iou, occupancy_probability, weighted_map_loss
 from .dropout import Dropout, dropout
 from .encoder import CropMapEncoder, FullMapEncoder, MapEncoder, conv_pool_sizes, crop_boxes
 from .graph_filter import GraphFilter, graph_filter_dense
+from .greedy_conv import GreedyConv
 from .head import ActionHead
 from .model import D2CoPlan
+from .offset_conv import OffsetConv
 from .perf import keep_freed_memory
 from .specs import UnsafeTargetError, from_spec, register, resolve_target, to_spec
 
@@ -30,6 +33,11 @@ __all__ = [
     "GraphFilter",
     "MapEncoder",
     "CheckpointError",
+    "CountEncoder",
+    "FootprintCounts",
+    "GreedyConv",
+    "OffsetConv",
+    "PairOverlaps",
     "FullMapEncoder",
     "UnsafeTargetError",
     "from_spec",

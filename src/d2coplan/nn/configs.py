@@ -42,6 +42,34 @@ class FullEncoderConfig(EncoderConfig):
 
 
 @dataclass
+class CountEncoderConfig:
+    """The count encoder (``planner/encoder=counts``): the exact targets in each action footprint
+    and in sub-boxes of the window, computed from the robot's own window (no parameters)."""
+
+    _target_: str = (
+        "d2coplan.nn.CountEncoder"  # built as encoder(in_channels, grid, step, sensing_range)
+    )
+    _partial_: bool = True
+    arm_splits: int = 4  # sub-boxes along each arm of the plus window
+    center_splits: int = 3  # sub-boxes along each side of the stay footprint
+    scale: float = 0.03125  # features are counts x scale (1/32)
+    cnn_channels: list[int] = field(default_factory=list)  # [] = counts only; else a crop CNN too
+    kernel_size: int = 3  # the optional CNN's kernel
+    dropout: float = 0.2  # the optional CNN's dropout
+
+
+@dataclass
+class EdgesConfig:
+    """Edge features (``planner/gnn/edges=pair_overlaps``): neighbour offset / comm_range, distance
+    and the exact targets of each of the 25 footprint pairs, from the receiver's own window."""
+
+    _target_: str = "d2coplan.nn.PairOverlaps"  # built as edges(step, sensing_range, comm_range)
+    _partial_: bool = True
+    scale: float = 0.03125  # overlap counts x scale
+    overlaps: bool = True  # false: offset and distance only (3 features)
+
+
+@dataclass
 class LayerConfig:
     """A graph layer: any ``MessagePassing`` class as ``_target_`` (``planner/gnn/layer=graph_filter``)."""
 
@@ -73,6 +101,21 @@ class SAGELayerConfig(LayerConfig):
 
 
 @dataclass
+class OffsetLayerConfig(LayerConfig):
+    _target_: str = "d2coplan.nn.OffsetConv"
+    edge_dim: int = 28  # width of the edge features (PairOverlaps: 3 + 25)
+    hidden: int = 128  # message width
+    aggr: str = "sum"  # neighbourhood aggregation
+
+
+@dataclass
+class GreedyLayerConfig(OffsetLayerConfig):
+    """OffsetConv plus the gain each robot expects to lose to a neighbour's footprint overlaps."""
+
+    _target_: str = "d2coplan.nn.GreedyConv"
+
+
+@dataclass
 class HeadConfig:
     """The local action selector: a linear layer (paper) or an MLP."""
 
@@ -81,7 +124,11 @@ class HeadConfig:
     hidden: list[int] = field(default_factory=list)  # hidden widths ([] = one linear layer)
 
 
-ENCODER_CONFIGS: dict[str, type] = {"crop": EncoderConfig, "full": FullEncoderConfig}
+ENCODER_CONFIGS: dict[str, type] = {
+    "crop": EncoderConfig,
+    "full": FullEncoderConfig,
+    "counts": CountEncoderConfig,
+}
 """``planner/encoder/<name>.yaml`` -> its schema."""
 
 LAYER_CONFIGS: dict[str, type] = {
@@ -90,5 +137,10 @@ LAYER_CONFIGS: dict[str, type] = {
     "gcn": GCNLayerConfig,
     "gat": GATLayerConfig,
     "sage": SAGELayerConfig,
+    "offset": OffsetLayerConfig,
+    "greedy": GreedyLayerConfig,
 }
 """``planner/gnn/layer/<name>.yaml`` -> its schema (the group stays open to any MessagePassing)."""
+
+EDGE_CONFIGS: dict[str, type] = {"pair_overlaps": EdgesConfig}
+"""``planner/gnn/edges/<name>.yaml`` -> its schema (``null``: no edge features)."""

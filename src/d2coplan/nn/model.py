@@ -8,7 +8,11 @@ it with the sizes known only at build time:
   and ``forward(windows [n, C, W, W], pos [n, 2]) -> [n, F]``;
 * layer: ``layer(in_channels, out_channels[, K=k_hops]) -> MessagePassing``, called as
   ``layer(x, edge_index[, edge_weight][, edge_attr])`` by what its ``forward`` takes;
-* head: ``head(in_features, n_actions) -> nn.Module``.
+* head: ``head(in_features, n_actions) -> nn.Module``;
+* edges (optional): ``edges(step=, sensing_range=, comm_range=) -> nn.Module`` with
+  ``out_features`` and ``forward(windows, pos, edge_index) -> edge_attr [E, D]`` (e.g. the
+  neighbour's offset and the exact footprint overlaps, :class:`~d2coplan.nn.counts.PairOverlaps`),
+  computed once per forward for the layers whose ``forward`` takes ``edge_attr``.
 
 The old keyword form (``encoder="full" | "crop"``, ``encoder_channels=``, ``head_hidden=``...) keeps
 working: it is translated into the same partials.
@@ -18,7 +22,7 @@ from __future__ import annotations
 
 import functools
 import inspect
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 import torch
@@ -26,19 +30,26 @@ import torch.nn.functional as F
 from torch import nn
 from torch_geometric.nn.dense.linear import Linear as PygLinear
 
+from .counts import CountEncoder, PairOverlaps
 from .dropout import dropout as fast_dropout
 from .encoder import CropMapEncoder, FullMapEncoder, node_windows
 from .graph_filter import GraphFilter
+from .greedy_conv import GreedyConv
 from .head import ActionHead
-from .specs import from_spec, register, to_spec
+from .offset_conv import OffsetConv
+from .specs import from_spec, plain_data, register, to_spec
 
-ENCODERS = {"full": FullMapEncoder, "crop": CropMapEncoder}
+ENCODERS = {"full": FullMapEncoder, "crop": CropMapEncoder, "counts": CountEncoder}
 """The shipped encoders by their short names (``planner/encoder/<name>.yaml``)."""
 
 register("encoder", FullMapEncoder, "full")
 register("encoder", CropMapEncoder, "crop")
+register("encoder", CountEncoder, "counts")
 register("layer", GraphFilter, "d2coplan.nn.GraphFilter")
+register("layer", OffsetConv)
+register("layer", GreedyConv)
 register("head", ActionHead)
+register("edges", PairOverlaps)
 
 Factory = Callable[..., nn.Module]
 
@@ -59,12 +70,10 @@ def _target(factory: Any) -> Any:
 
 def _factory(part: Any, kind: str, trusted: Iterable[str]) -> Factory:
     """A factory from a class, a partial, or a spec dict / import-path string (checked)."""
-    if isinstance(part, dict | str):
+    if isinstance(part, str):
         return from_spec(part, kind, trusted)
-    if type(part).__module__.startswith("omegaconf"):
-        from omegaconf import OmegaConf
-
-        return from_spec(OmegaConf.to_container(part, resolve=True), kind, trusted)
+    if isinstance(part, Mapping):  # a spec dict, or a config node of one
+        return from_spec(plain_data(part), kind, trusted)
     if callable(part):
         return part
     raise TypeError(f"{kind} must be a class, a partial or a spec dict, got {type(part).__name__}")
@@ -98,6 +107,8 @@ class D2CoPlan(nn.Module):
         sparse_first_conv: bool = True,
         head: Factory | dict | None = None,
         trusted_modules: Iterable[str] = (),
+        edges: Factory | dict | None = None,
+        comm_range: float = 20.0,
     ) -> None:
         super().__init__()
         trusted = tuple(trusted_modules)
@@ -116,6 +127,7 @@ class D2CoPlan(nn.Module):
         self.in_channels = int(in_channels)
         self.gnn_features = [int(f) for f in gnn_features]
         self.k_hops = int(k_hops)
+        self.comm_range = float(comm_range)
         world = {"grid": self.grid, "step": int(step), "sensing_range": int(sensing_range)}
         if isinstance(encoder, nn.Module):
             self.encoder, enc_spec = encoder, None
@@ -131,6 +143,14 @@ class D2CoPlan(nn.Module):
         self._takes = [
             (accepts(g.forward, "edge_weight"), accepts(g.forward, "edge_attr")) for g in self.gnn
         ]
+        self.edges: nn.Module | None = None
+        edg_spec = None
+        if edges is None and any(a for _, a in self._takes):
+            edges = functools.partial(PairOverlaps, overlaps=False)  # offset and distance
+        if edges is not None:
+            edg = _factory(edges, "edges", trusted)
+            geo = {"step": int(step), "sensing_range": int(sensing_range)}
+            self.edges, edg_spec = edg(**geo, comm_range=self.comm_range), to_spec(edg)
         self._widths = sizes[1:]
         self.head = hd(sizes[-1], self.n_actions)
         self.spec: dict[str, Any] | None = None
@@ -145,6 +165,8 @@ class D2CoPlan(nn.Module):
                 "encoder": enc_spec,
                 "layer": to_spec(lay),
                 "head": to_spec(hd),
+                "edges": edg_spec,
+                "comm_range": self.comm_range,
             }
         self.reset_parameters()
 
@@ -157,7 +179,7 @@ class D2CoPlan(nn.Module):
     def from_spec(cls, spec: dict[str, Any], trusted_modules: Iterable[str] = ()) -> D2CoPlan:
         """Rebuild a network from :attr:`spec` (targets resolved by :func:`~d2coplan.nn.specs.resolve_target`)."""
         keys = {"grid", "step", "sensing_range", "in_channels", "n_actions", "gnn_features"}
-        keys |= {"k_hops", "dropout", "encoder", "layer", "head"}
+        keys |= {"k_hops", "dropout", "encoder", "layer", "head", "edges", "comm_range"}
         if not isinstance(spec, dict) or set(spec) != keys:
             got = sorted(spec) if isinstance(spec, dict) else type(spec).__name__
             raise ValueError(f"not a D2CoPlan spec: expected keys {sorted(keys)}, got {got}")
@@ -187,10 +209,13 @@ class D2CoPlan(nn.Module):
         pos = getattr(batch, "pos", None)
         if pos is None:
             raise ValueError("D2CoPlan needs batch.pos [n, 2] (robot cells)")
-        h = self.encoder(self.windows(batch), pos)
+        windows = self.windows(batch)
+        h = self.encoder(windows, pos)
         edge_index = batch.edge_index
         edge_weight = getattr(batch, "edge_weight", None)
         edge_attr = getattr(batch, "edge_attr", None)
+        if edge_attr is None and self.edges is not None:
+            edge_attr = self.edges(windows, pos, edge_index)
         for layer, (w, a), width in zip(self.gnn, self._takes, self._widths, strict=True):
             kw: dict[str, Any] = {}
             if a and edge_attr is not None:

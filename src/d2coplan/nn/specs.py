@@ -18,13 +18,18 @@ from __future__ import annotations
 import functools
 import importlib
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 from torch import nn
 from torch_geometric.nn import MessagePassing
 
-KINDS: dict[str, type] = {"encoder": nn.Module, "layer": MessagePassing, "head": nn.Module}
+KINDS: dict[str, type] = {
+    "encoder": nn.Module,
+    "layer": MessagePassing,
+    "head": nn.Module,
+    "edges": nn.Module,
+}
 """Each component kind and the base class its targets must subclass."""
 
 REGISTERED: dict[str, dict[str, type]] = {kind: {} for kind in KINDS}
@@ -51,16 +56,15 @@ def register(kind: str, cls: type, *aliases: str) -> type:
     return cls
 
 
-def _plain(value: Any) -> Any:
-    """OmegaConf containers and tuples to plain lists/dicts (what a checkpoint may hold)."""
-    if type(value).__module__.startswith("omegaconf"):
-        from omegaconf import OmegaConf
-
-        value = OmegaConf.to_container(value, resolve=True)
-    if isinstance(value, tuple | list):
-        return [_plain(v) for v in value]
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
+def plain_data(value: Any) -> Any:
+    """Mappings and sequences (config containers, tuples) to plain dicts and lists, recursively:
+    what a checkpoint may hold."""
+    if isinstance(value, str | bytes):
+        return value
+    if isinstance(value, Mapping):
+        return {str(k): plain_data(v) for k, v in value.items()}
+    if isinstance(value, Sequence):
+        return [plain_data(v) for v in value]
     return value
 
 
@@ -71,7 +75,7 @@ def to_spec(factory: Callable[..., Any] | type) -> dict[str, Any]:
     while isinstance(f, functools.partial):
         if f.args:
             raise ValueError(f"{factory!r}: component partials may bind keyword arguments only")
-        kwargs = {**{k: _plain(v) for k, v in f.keywords.items()}, **kwargs}
+        kwargs = {**{k: plain_data(v) for k, v in f.keywords.items()}, **kwargs}
         f = f.func
     if not isinstance(f, type):
         raise TypeError(f"{factory!r} is not a class or a partial of one; cannot store it")

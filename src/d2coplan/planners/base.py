@@ -27,6 +27,7 @@ class GNNSchema:
     features: list[int] = field(default_factory=lambda: [512, 128])  # widths of the graph layers
     k_hops: int = 1  # K: communication hops per layer (K + 1 filter taps)
     layer: Any = "???"  # the planner/gnn/layer group: a partial of any MessagePassing class
+    edges: Any = None  # the planner/gnn/edges group: edge features for layers taking edge_attr
 
     def __post_init__(self) -> None:
         bad = [f for f in self.features if isinstance(f, bool) or not isinstance(f, int) or f < 1]

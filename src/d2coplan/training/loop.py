@@ -36,6 +36,7 @@ from ..nn.checkpoint import read_checkpoint, write_checkpoint
 from ..progress import progress
 from .config import TrainConfig
 from .loggers import LOG_DIR, make_logger
+from .resume import check_resumable, stretched_schedule
 
 log = logging.getLogger(__name__)
 
@@ -162,58 +163,15 @@ class Trainer:
 
     def _check_resumable(self, state: dict, path: Path) -> None:
         """Refuse a resume whose schedule (other than ``epochs``), context or world size differ."""
-        ws, now = int(state.get("world_size", 1)), self.dist.world_size
-        if ws != now:
-            raise ValueError(
-                f"cannot resume from {path}: it was written by a run of world_size={ws} "
-                f"(torchrun --nproc_per_node={ws}) and this run has world_size={now}; resume with "
-                f"{ws} ranks, or start a new run (another hydra.run.dir)"
-            )
-        saved = state.get("options", {})
-        fixed = ("lr", "weight_decay", "lr_min", "batch_size")
-        diff = [
-            f"train.{k}: saved {saved[k]!r}, now {getattr(self.options, k)!r}"
-            for k in fixed
-            if k in saved and saved[k] != getattr(self.options, k)
-        ]
-        old_ctx = state.get("context", {})
-        keys = sorted(set(old_ctx) | set(self.context))
-        diff += [
-            f"{k}: saved {old_ctx.get(k)!r}, now {self.context.get(k)!r}"
-            for k in keys
-            if old_ctx.get(k) != self.context.get(k)
-        ]
-        if diff:
-            raise ValueError(
-                f"cannot resume from {path}: the run was made with other settings ({'; '.join(diff)}). "
-                "Resume with the original settings, or start a new run (another hydra.run.dir)"
-            )
+        check_resumable(state, path, self.options, self.context, self.dist.world_size)
 
     def _load(self, state: dict) -> None:
         self.model.load_state_dict(state["model"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.scheduler.load_state_dict(state["scheduler"])
-        epochs = max(1, self.options.epochs)
-        if self.scheduler.T_max != epochs:
-            # stretch for real: continue on the cosine of the new length from the epoch reached
-            done, lr0, lr_min = int(state["epoch"]), self.options.lr, self.options.lr_min
-            lr = lr_min + (lr0 - lr_min) * (1 + math.cos(math.pi * min(done, epochs) / epochs)) / 2
-            log.info(
-                "resuming with epochs=%d (the checkpoint was made for %d): the cosine schedule is "
-                "stretched to the new length; learning rate %.3g from epoch %d",
-                self.options.epochs,
-                self.scheduler.T_max,
-                lr,
-                done + 1,
-            )
-            self.scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(
-                self.optimizer, T_max=epochs, eta_min=lr_min, last_epoch=-1
-            )
-            self.scheduler.last_epoch = done
-            for group in self.optimizer.param_groups:
-                group["lr"] = lr
-                group["initial_lr"] = lr0
-            self.scheduler._last_lr = [lr for _ in self.optimizer.param_groups]
+        self.scheduler = stretched_schedule(
+            self.optimizer, self.scheduler, self.options, int(state["epoch"])
+        )
         rng = state["ranks"][self.dist.rank] if self.dist.active else state
         torch.set_rng_state(rng["torch_rng"])
         self.generator.set_state(rng["generator"])
@@ -247,7 +205,10 @@ class Trainer:
                 correct += int(n_correct)
                 total += int(n_total)
                 if bar is not None and total:
-                    bar.set_postfix(loss=f"{loss_sum / total:.4f}", acc=f"{correct / total:.3f}")
+                    # refresh=False: the bar's own interval decides when to redraw (a log gets few)
+                    bar.set_postfix(
+                        loss=f"{loss_sum / total:.4f}", acc=f"{correct / total:.3f}", refresh=False
+                    )
         if total == 0:
             return math.nan, math.nan
         return loss_sum / total, correct / total
@@ -338,6 +299,7 @@ class Trainer:
                     acc=f"{train_acc:.3f}",
                     val_loss=f"{val_loss:.4f}",
                     val_acc=f"{val_acc:.3f}",
+                    refresh=False,
                 )
                 for cb in self.callbacks:
                     cb(epoch, record)

@@ -1,4 +1,5 @@
-# Small dataset for the default CPU run (a few minutes end to end); scenes are labelled by Expert.
+# The default CPU run's data: 2 000 new Expert-labelled scenes every epoch for training (labels are
+# nearly free here), and the cached 8 000 scenes' val/test splits (1 600 scenes each) for scoring.
 defaults:
   - data_schema  # typed schema: misspelt or ill-typed keys fail at composition
   - _self_
@@ -8,3 +9,4 @@ n_robots: 20  # robots per training scene (paper: 20)
 seed: 0  # dataset seed (independent of the model seed)
 cache_dir: ${oc.env:D2COPLAN_CACHE,.cache/d2coplan}  # cache folder; relative = to the launch dir
 chunk: 2000  # scenes labelled per chunk (part of the cache key)
+fresh_per_epoch: 2000  # new training scenes per epoch (seed stream fresh_data); null = the cached train split

@@ -10,8 +10,8 @@ scale: cpu  # name shown in the report
 note: the paper's world and network, trained on 2 000 scenes for 8 epochs (paper 40 000 x 1 500)  # one line in the report
 device: null  # null: keep the top-level device (cpu)
 world: {}  # the paper's world (conf/world/paper.yaml)
-planner: {encoder: {_target_: d2coplan.nn.FullMapEncoder, sparse_first_conv: true}}  # pinned to the paper's D2CoPlan (full encoder [4, 8, 16], GNN [512, 128])
-data: {n_scenes: 2000}  # training scenes per planner (60/20/20 split); paper: 40 000
+planner: {encoder: {_target_: d2coplan.nn.FullMapEncoder, sparse_first_conv: true}, gnn: {features: [512, 128], layer: {_target_: d2coplan.nn.GraphFilter}, edges: null}}  # pinned to the paper's D2CoPlan (full encoder [4, 8, 16], GNN [512, 128])
+data: {n_scenes: 2000, fresh_per_epoch: null}  # training scenes per planner (60/20/20 split); paper: 40 000
 train: {epochs: 8, batch_size: 64, progress: false, logger: csv, eval_trials: 100}  # paper: 1 500 epochs
 train_n_robots: 20  # the planner of scaling, Table II and the DMP regimes (paper: 20)
 scaling: {planners: [expert, dg, random, d2coplan, expert_loop], n_robots: [4, 6, 8, 10, 20, 30, 40, 50], trials: 100, timing_trials: 10, batch_size: 50}  # paper: 1000 trials

@@ -9,8 +9,8 @@ scale: paper  # name shown in the report
 note: the paper's scale (40 000 scenes, 1 500 epochs, 1 000 trials); meant for a GPU  # one line in the report
 device: auto  # cuda when available
 world: {}  # the paper's world (conf/world/paper.yaml)
-planner: {encoder: {_target_: d2coplan.nn.FullMapEncoder, sparse_first_conv: true}}  # pinned to the paper's D2CoPlan (full encoder, GNN [512, 128])
-data: {n_scenes: 40000, chunk: 2000}  # training scenes per planner (60/20/20 split)
+planner: {encoder: {_target_: d2coplan.nn.FullMapEncoder, sparse_first_conv: true}, gnn: {features: [512, 128], layer: {_target_: d2coplan.nn.GraphFilter}, edges: null}}  # pinned to the paper's D2CoPlan (full encoder, GNN [512, 128])
+data: {n_scenes: 40000, chunk: 2000, fresh_per_epoch: null}  # training scenes per planner (60/20/20 split)
 train: {epochs: 1500, batch_size: 64, progress: false, logger: csv, eval_trials: 1000}  # paper schedule
 train_n_robots: 20  # the planner of scaling, Table II and the DMP regimes (paper: 20)
 scaling: {planners: [expert, dg, random, d2coplan, expert_loop], n_robots: [4, 6, 8, 10, 20, 30, 40, 50], trials: 1000, timing_trials: 100, batch_size: 100}  # paper: 1000 trials

@@ -1,9 +1,9 @@
-# A short CPU schedule for the default run (<= 10 min on 2 cores; 294 s wall measured on an idle machine).
+# The default run's schedule: 54 epochs of 2 000 fresh scenes (2.16 M robot-samples), batch 16.
 defaults:
   - train_schema  # typed schema: misspelt or ill-typed keys fail at composition
   - _self_
 
-epochs: 12  # passes over the training split; the best-validation weights are kept
+epochs: 54  # epochs (each on new scenes, data.fresh_per_epoch); the best-validation weights are kept
 batch_size: 16  # scenes per batch (paper: 64; 4x more Adam steps per epoch in a short run)
 lr: 5.0e-3  # Adam learning rate at the start of the cosine schedule
 weight_decay: 1.0e-5  # Adam weight decay

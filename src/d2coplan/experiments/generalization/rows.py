@@ -28,6 +28,7 @@ import torch
 
 from ...io import atomic_write_text
 from ...pipeline import world_of
+from ...seeds import stream_generator
 from .table import ROW_FILE, markdown_table
 
 if TYPE_CHECKING:
@@ -73,7 +74,7 @@ def train_value(config: Config, axis: str) -> float:
 
 def _test_generator(seed: int, axis: str, value: float) -> torch.Generator:
     code = int(value) if axis == "n_robots" else 1_000 + round(float(value) * 10_000)
-    return torch.Generator().manual_seed(int(seed) * 1_000_003 + code)
+    return stream_generator("generalization", seed, code)  # never the training chunks' seeds
 
 
 @torch.no_grad()

@@ -1,0 +1,11 @@
+# OffsetConv (d2coplan.nn.OffsetConv): messages m_ij = W relu(A x_i + B x_j + C e_ij) that see
+# where the neighbour is (its offset / comm_range, distance and footprint overlaps).
+defaults:
+  - offset_schema  # typed schema (d2coplan.nn.configs.OffsetLayerConfig)
+  - _self_
+
+_target_: d2coplan.nn.OffsetConv  # class called as layer(in_channels, out_channels, **kwargs)
+_partial_: true  # instantiate to a partial; D2CoPlan supplies the channel sizes
+edge_dim: 28  # edge feature width (planner/gnn/edges=pair_overlaps: 3 + 25)
+hidden: 128  # message width
+aggr: sum  # neighbourhood aggregation

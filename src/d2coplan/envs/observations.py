@@ -1,0 +1,245 @@
+"""CoverageEnv's observation layouts, keys, specs and reward helpers (see :mod:`.coverage`).
+
+Observations (``obs=``) -- every option carries the same world, only its layout differs:
+
+* ``"window"`` (default): each robot's local map as an egocentric ``W x W`` bool window (counts
+  for moving targets)
+  (:mod:`d2coplan.world.windows`, ``W = 2 (step + sensing_range) + 1``), built straight from the
+  target map; never a ``[B, N, G, G]`` tensor. It is what a robot has, what the planner network
+  reads (``local_window``) and 1/3.6 of the full map's cells at paper values, stored as bool
+  (1 byte) instead of float (4 bytes): hence the default.
+* ``"flat"``: the same window channels, flattened and cast to float, with the normalised position
+  appended: one ``("agents", "observation")`` vector per robot for MLP learners.
+* ``"map"``: today's full ``G x G`` float local maps (kept so nothing that used them breaks).
+
+Moving-target history windows are in the frame of the robot's *current* cell (channel ``h`` = the
+targets it saw at step ``t - H + 1 + h`` inside its window of that step, cropped around ``p_t``):
+the part of an old window that lies outside today's ``W x W`` square is not kept.
+
+Keys per layout:
+
+``obs="window"``: ``("agents", "window")`` bool ``[B, N, W, W]`` (targets at ``t`` in the plus
+window), ``("agents", "window_history")`` bool ``[B, N, H, W, W]`` (moving) and
+``("agents", "covered_window")`` bool ``[B, N, W, W]`` (``covered_once``: the cells of the window
+holding a target at ``t`` that the team already covered).
+``obs="flat"``: ``("agents", "observation")`` float ``[B, N, D]``, the window channels
+(history or window, then covered) flattened, then ``position / (G - 1)``; see
+:func:`split_observation`. ``obs="map"``: ``("agents", "local_map")`` float ``[B, N, G, G]``,
+``("agents", "local_map_history")`` float ``[B, N, H, G, G]`` (moving) and
+``("agents", "covered_map")`` float ``[B, N, G, G]`` (``covered_once``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
+
+from ..world import N_ACTIONS, WorldConfig, count_dtype, local_map_masks, max_targets_per_cell
+from ..world.windows import crop_windows, local_windows, window_size
+
+REWARDS = ("team", "marginal")
+OBSERVATIONS = ("window", "flat", "map")
+
+#: The group of keys only centralized planners (Expert, Oracle) may read.
+PRIVILEGED = "privileged"
+TARGETS_KEY = (PRIVILEGED, "targets")
+NEXT_TARGETS_KEY = (PRIVILEGED, "next_targets")
+UNCOVERED_KEY = (PRIVILEGED, "uncovered_targets")
+
+
+def _check_count(name: str, value: Any, low: int) -> int:
+    """Return ``value`` when it is an int ``>= low``; else raise naming the value and the range."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise TypeError(f"{name} must be an int, got {value!r} ({type(value).__name__})")
+    if value < low:
+        raise ValueError(f"{name}={value} is out of range; allowed: >= {low}")
+    return value
+
+
+def marginal_gains(boxes: torch.Tensor, scoring: torch.Tensor) -> torch.Tensor:
+    """Each robot's gain in robot-index order: long ``[B, N]`` from boxes ``[B, N, 4]``, scoring
+    ``[B, G, G]`` (bool occupancy or target counts: a cell holding k targets adds k).
+
+    Robot i gains the scoring targets inside its box that no robot ``j < i`` covers, i.e. every
+    scoring cell is credited to the lowest-index robot whose box holds it; the gains sum to the
+    team coverage. Works on the list of scoring cells (``[K, N]`` bools from per-robot row and
+    column intervals), never on ``[B, N, G, G]``.
+    """
+    b, n = boxes.shape[:2]
+    g = scoring.shape[-1]
+    ar = torch.arange(g, device=boxes.device)
+    rows = ((ar >= boxes[..., 0:1]) & (ar <= boxes[..., 1:2])).transpose(1, 2).contiguous()
+    cols = ((ar >= boxes[..., 2:3]) & (ar <= boxes[..., 3:4])).transpose(1, 2).contiguous()
+    flat = scoring.reshape(b, g * g)
+    scene, cell = flat.nonzero(as_tuple=True)  # [K]
+    inside = rows[scene, cell // g] & cols[scene, cell % g]  # [K, N]: robot n's box holds it
+    hit, first = inside.to(torch.uint8).max(1)  # the first maximal index: the lowest robot
+    hit = hit.bool()
+    owner = (scene * n + first)[hit]
+    weight = flat[scene[hit], cell[hit]].long()  # targets in each credited cell
+    gains = torch.zeros(b * n, dtype=torch.long, device=boxes.device)
+    return gains.index_add_(0, owner, weight).view(b, n)
+
+
+def flat_channels(world: WorldConfig, covered_once: bool) -> int:
+    """Window channels in ``("agents", "observation")``: ``H`` (moving) or 1, plus 1 with
+    ``covered_once``."""
+    return (int(world.history) if world.moving else 1) + int(covered_once)
+
+
+def flat_size(world: WorldConfig, covered_once: bool) -> int:
+    """Length ``D = C W^2 + 2`` of a robot's flat observation (window channels, then position)."""
+    return flat_channels(world, covered_once) * window_size(world) ** 2 + 2
+
+
+def split_observation(
+    world: WorldConfig, observation: torch.Tensor, covered_once: bool
+) -> dict[str, torch.Tensor]:
+    """Undo the flat layout: ``[..., D]`` -> ``window``/``window_history``/``covered_window``
+    ``[..., (H,) W, W]`` (bool; target counts of :func:`~d2coplan.world.count_dtype` for moving
+    targets) and ``position`` float ``[..., 2]`` cells."""
+    w, h = window_size(world), int(world.history)
+    c = flat_channels(world, covered_once)
+    lead = observation.shape[:-1]
+    chans = observation[..., : c * w * w].reshape(*lead, c, w, w)
+    chans = chans.round().to(count_dtype(world)) if world.moving else chans > 0.5
+    out: dict[str, torch.Tensor] = {}
+    if world.moving:
+        out["window_history"] = chans[..., :h, :, :]
+        out["window"] = chans[..., h - 1, :, :]
+    else:
+        out["window"] = chans[..., 0, :, :]
+    if covered_once:
+        out["covered_window"] = chans[..., -1, :, :]
+    out["position"] = observation[..., -2:] * max(int(world.grid) - 1, 1)
+    return out
+
+
+def make_specs(env: Any) -> None:
+    """Set ``env``'s observation, action, reward and done specs (batched: ``[B, N, ...]``)."""
+    b, n, g, h = env.num_envs, env.n_robots, env.world.grid, env.world.history
+    w, dev = env.window, env.device
+    agents = {
+        "position": Bounded(0.0, g - 1.0, shape=(b, n, 2), dtype=torch.float32, device=dev),
+        "adjacency": Binary(n, shape=(b, n, n), dtype=torch.bool, device=dev),
+        "graph_shift": Bounded(0.0, 1.0, shape=(b, n, n), dtype=torch.float32, device=dev),
+    }
+    moving, cov = env.world.moving, env.covered_once
+    top = float(max_targets_per_cell(env.world))  # 1 for static scenes
+
+    def targets_spec(shape: tuple[int, ...]):
+        """bool occupancy (static) or bounded target counts (moving) of ``shape``."""
+        if not moving:
+            return Binary(shape[-1], shape=shape, dtype=torch.bool, device=dev)
+        return Bounded(0, int(top), shape=shape, dtype=env.count_dtype, device=dev)
+
+    if env.obs == "window":
+        agents["window"] = targets_spec((b, n, w, w))
+        if moving:
+            agents["window_history"] = targets_spec((b, n, h, w, w))
+        if cov:
+            agents["covered_window"] = targets_spec((b, n, w, w))
+    elif env.obs == "flat":
+        d = flat_size(env.world, cov)
+        agents["observation"] = Bounded(0.0, top, shape=(b, n, d), dtype=torch.float32, device=dev)
+    else:
+        fmap = {"dtype": torch.float32, "device": dev}
+        agents["local_map"] = Bounded(0.0, top, shape=(b, n, g, g), **fmap)
+        if moving:
+            agents["local_map_history"] = Bounded(0.0, top, shape=(b, n, h, g, g), **fmap)
+        if cov:
+            agents["covered_map"] = Bounded(0.0, top, shape=(b, n, g, g), **fmap)
+    priv = {"targets": targets_spec((b, g, g))}
+    if moving:
+        priv["next_targets"] = targets_spec((b, g, g))
+    if cov:
+        priv["uncovered_targets"] = targets_spec((b, g, g))
+    env.observation_spec = Composite(
+        agents=Composite(agents, shape=(b, n), device=dev),
+        privileged=Composite(priv, shape=(b,), device=dev),
+        time=Unbounded(shape=(b, 1), dtype=torch.long, device=dev),
+        shape=(b,),
+        device=dev,
+    )
+    env.action_spec = Composite(
+        agents=Composite(
+            action=Categorical(N_ACTIONS, shape=(b, n), dtype=torch.long, device=dev),
+            shape=(b, n),
+            device=dev,
+        ),
+        shape=(b,),
+        device=dev,
+    )
+    env.reward_spec = Composite(
+        agents=Composite(
+            reward=Unbounded(shape=(b, n, 1), dtype=torch.float32, device=dev),
+            shape=(b, n),
+            device=dev,
+        ),
+        shape=(b,),
+        device=dev,
+    )
+    flag = {"dtype": torch.bool, "shape": (b, 1), "device": dev}
+    env.done_spec = Composite(
+        done=Categorical(2, **flag),
+        terminated=Categorical(2, **flag),
+        truncated=Categorical(2, **flag),
+        shape=(b,),
+        device=dev,
+    )
+
+
+def window_history(env: Any) -> torch.Tensor:
+    """Each robot's last ``H`` observations in the frame of its current cell: target counts
+    ``[B, N, H, W, W]`` (channel ``k``: targets of step ``t - H + 1 + k`` inside that step's
+    window)."""
+    s = env._state
+    b, n, h = env.num_envs, env.n_robots, env.world.history
+    w, half = env.window, env.half
+    crops = crop_windows(s["occ_hist"], s["robots"], half)  # [B, N, H, W, W]
+    d = (s["robots"][:, :, None] - s["pos_hist"]).clamp(-w, w)  # p_t - p_k, [B, N, H, 2]
+    masks = crop_windows(env._plus_canvas[None], (d + w + half).reshape(1, -1, 2), half)
+    return crops * masks.view(b, n, h, w, w)
+
+
+def agent_maps(
+    env: Any, robots: torch.Tensor, covered: torch.Tensor | None
+) -> dict[str, torch.Tensor]:
+    """The map part of the agents' observation in ``env.obs``'s layout (window, flat or map)."""
+    s, w = env._state, env.world
+    out: dict[str, torch.Tensor] = {}
+    if env.obs == "map":
+        mask = local_map_masks(w, robots)
+        out["local_map"] = (mask * s["targets"][:, None]).float()
+        if w.moving:
+            b, n, h = env.num_envs, env.n_robots, w.history
+            past = local_map_masks(w, s["pos_hist"].reshape(b, n * h, 2))
+            past = past.view(b, n, h, w.grid, w.grid) * s["occ_hist"][:, None]
+            out["local_map_history"] = past.float()
+        if covered is not None:
+            out["covered_map"] = (mask * covered[:, None]).float()
+    else:
+        chans = []
+        if w.moving:
+            hist = window_history(env)
+            window = hist[:, :, -1]  # the current frame's own window at t
+            chans.append(hist)
+        else:
+            window = local_windows(w, robots, s["targets"])
+            chans.append(window[:, :, None])
+        cov_win = local_windows(w, robots, covered) if covered is not None else None
+        if env.obs == "window":
+            out["window"] = window
+            if w.moving:
+                out["window_history"] = hist
+            if cov_win is not None:
+                out["covered_window"] = cov_win
+        else:
+            if cov_win is not None:
+                chans.append(cov_win[:, :, None])
+            flat = torch.cat(chans, dim=2).flatten(2).float()
+            pos = robots.float() / max(w.grid - 1, 1)
+            out["observation"] = torch.cat([flat, pos], dim=-1)
+    return out
