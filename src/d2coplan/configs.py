@@ -99,6 +99,7 @@ def schemas() -> dict[tuple[str | None, str], type]:
     from .experiments.report import ScaleOptions
     from .mappers import MAPPERS
     from .regimes import REGIMES
+    from .rl.config import RLConfig
 
     out: dict[tuple[str | None, str], type] = {
         (None, "config_schema"): Config,
@@ -106,6 +107,7 @@ def schemas() -> dict[tuple[str | None, str], type]:
         ("data", "data_schema"): DataSchema,
         ("train", "train_schema"): TrainConfig,
         ("report", "report_schema"): ScaleOptions,
+        (None, "rl_schema"): RLConfig,
     }
     out.update({("planner", f"{k}_schema"): v for k, v in PLANNER_SCHEMAS.items()})
     out.update({("planner/encoder", f"{k}_schema"): v for k, v in ENCODER_CONFIGS.items()})

@@ -1,0 +1,45 @@
+"""Fine-tune D2CoPlan with multi-agent PPO: ``python -m d2coplan.rl [overrides]``.
+
+Composes ``conf/rl.yaml`` (its own primary config, reusing the ``world`` group), builds the typed
+:class:`~d2coplan.rl.config.RLConfig` and runs :func:`~d2coplan.rl.ppo.train_rl` into Hydra's run
+dir (``last.pt``, ``rl_planner.pt``, ``metrics.json``, ``learning_curve.png``, ``logs/``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from ..configs import config_dir, register_configs
+
+register_configs()
+
+
+@hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="rl")
+def main(cfg: DictConfig) -> float:
+    """Hydra entry point; returns the RL planner's mean greedy evaluation coverage."""
+    from ..paths import resolve_path
+    from .config import RLConfig
+    from .ppo import METRICS, train_rl
+
+    run = OmegaConf.to_object(cfg)
+    if not isinstance(run, RLConfig):
+        raise TypeError(f"expected the rl config (conf/rl.yaml), got {type(run).__name__}")
+    if run.checkpoint:
+        run.checkpoint = str(resolve_path(run.checkpoint))
+    out = Path(HydraConfig.get().runtime.output_dir)
+    metrics = train_rl(run, out)
+    ev = metrics.get("evaluation") or {}
+    for name, v in ev.get("mean", {}).items():
+        print(f"{name}: {v:.1f} ({ev.get('ratio', {}).get(name, float('nan')):.1f} % of expert)")
+    for name, d in ev.get("diff", {}).items():
+        print(f"rl - {name}: {d['mean']:+.2f} [{d['low']:+.2f}, {d['high']:+.2f}] expert points")
+    print(f"metrics: {out / METRICS}", flush=True)
+    return float(ev.get("mean", {}).get("rl", float("nan")))
+
+
+if __name__ == "__main__":
+    main()

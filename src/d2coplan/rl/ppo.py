@@ -1,0 +1,367 @@
+"""Multi-agent PPO fine-tuning of D2CoPlan from TorchRL parts (``python -m d2coplan.rl``).
+
+One iteration: TorchRL's ``Collector`` rolls the ``ProbabilisticActor`` out in a
+``TransformedEnv(CoverageEnv, RewardSum + RewardScaling)`` for ``num_envs`` whole episodes
+(``reset_at_each_iter``), ``GAE`` computes advantages with the critic, and ``ClipPPOLoss`` is
+optimised for ``ppo.epochs`` over minibatches drawn by a ``ReplayBuffer`` with
+``SamplerWithoutReplacement``. Episodes are of fixed length, so the end of an episode is terminal
+for GAE (the critic sees the time left).
+
+Determinism and resume: iteration ``i`` reseeds the env and torch's global RNG (sampling,
+minibatches) from ``(seed, i)``, and ``last.pt`` (the checksummed checkpoint format) holds the
+actor, critic, optimiser and history after every ``checkpoint_every`` iterations, so
+``resume=true`` continues with exactly the numbers of an uninterrupted run.
+
+Files in the run dir: ``last.pt`` (kind ``rl_state``), ``rl_planner.pt`` (kind ``rl_planner``:
+the fine-tuned network, :func:`load_rl_planner`), ``metrics.json``, ``learning_curve.png``,
+``logs/`` (TorchRL logger).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from ..io import atomic_write_text
+from ..nn.checkpoint import read_checkpoint, write_checkpoint
+from ..nn.model import D2CoPlan
+from ..progress import progress
+from ..world import WorldConfig
+from .actor import (
+    ACTION_KEY,
+    LOG_PROB_KEY,
+    VALUE_KEY,
+    D2CoPlanNet,
+    GreedyPolicy,
+    imitation_net,
+    make_actor,
+    make_critic,
+)
+from .config import RLConfig
+
+REWARD_KEY = ("agents", "reward")
+EPISODE_REWARD_KEY = ("agents", "episode_reward")
+LAST, PLANNER, METRICS, CURVE = "last.pt", "rl_planner.pt", "metrics.json", "learning_curve.png"
+
+
+def iteration_seed(seed: int, i: int) -> int:
+    """The seed of iteration ``i`` (env episodes, action sampling, minibatches)."""
+    return int(seed) * 1_000_003 + 7919 * int(i) + 1
+
+
+def make_env(cfg: RLConfig, world: WorldConfig, num_envs: int, seed: int, scale: float) -> Any:
+    """``TransformedEnv(CoverageEnv, RewardSum (raw episode reward) + RewardScaling)``."""
+    from torchrl.envs import Compose, RewardScaling, RewardSum, TransformedEnv
+
+    from ..envs import CoverageEnv
+
+    base = CoverageEnv(
+        num_envs=num_envs,
+        n_robots=cfg.n_robots,
+        world=world,
+        max_steps=cfg.max_steps,
+        reward=cfg.reward,
+        covered_once=cfg.covered_once,
+        seed=seed,
+    )
+    return TransformedEnv(
+        base,
+        Compose(
+            RewardSum(in_keys=[REWARD_KEY], out_keys=[EPISODE_REWARD_KEY]),
+            RewardScaling(loc=0.0, scale=scale, in_keys=[REWARD_KEY]),
+        ),
+    )
+
+
+def reward_scale(cfg: RLConfig, world: WorldConfig) -> float:
+    """``ppo.reward_scale``, or ``1 / (n_robots * step)`` by default (O(1) rewards per step)."""
+    if cfg.ppo.reward_scale > 0:
+        return float(cfg.ppo.reward_scale)
+    per_robot = 1 if cfg.reward == "marginal" else cfg.n_robots
+    return 1.0 / float(per_robot * world.step)
+
+
+def team_coverage(episode_reward: torch.Tensor, reward: str) -> torch.Tensor:
+    """Team coverage per episode from per-robot episode rewards ``[E, N, 1]``: float ``[E]``."""
+    r = episode_reward[..., 0]
+    return r[..., 0] if reward == "team" else r.sum(-1)
+
+
+def load_imitation(path: str | Path, world: WorldConfig) -> D2CoPlan:
+    """The imitation D2CoPlan of a ``planner.pt`` (world fields checked like the planner loader)."""
+    from ..planners.learned import LearnedPlanner
+
+    return LearnedPlanner.from_checkpoint(path, world_config=world).model
+
+
+def load_rl_planner(path: str | Path) -> tuple[D2CoPlanNet, dict]:
+    """``(D2CoPlanNet, extra)`` of an ``rl_planner.pt`` (extra holds ``covered_once``, world...)."""
+    ck = read_checkpoint(path, "rl_planner")
+    model = D2CoPlan.from_spec(ck["spec"])
+    model.load_state_dict(ck["state"])
+    net = D2CoPlanNet(model.eval(), bool(ck["extra"]["covered_channel"]))
+    return net.eval(), ck["extra"]
+
+
+def save_rl_planner(path: Path, net: D2CoPlanNet, extra: dict) -> Path:
+    """Write the actor's network as an ``rl_planner`` checkpoint."""
+    state = {k: v.detach().cpu() for k, v in net.model.state_dict().items()}
+    extra = {**extra, "covered_channel": net.covered_channel}
+    return write_checkpoint(path, "rl_planner", state, net.model.spec, extra)
+
+
+@torch.no_grad()
+def greedy_coverage(
+    cfg: RLConfig, world: WorldConfig, policy: Any, episodes: int, seed: int
+) -> torch.Tensor:
+    """Team coverage per step of ``policy`` on ``episodes`` seeded episodes: float64 ``[E, T]``."""
+    from ..experiments.closed_loop import episode_rewards
+
+    return episode_rewards(
+        world,
+        policy,
+        n_robots=cfg.n_robots,
+        steps=cfg.max_steps,
+        covered_once=cfg.covered_once,
+        episodes=episodes,
+        seed=seed,
+    )
+
+
+def _expand_done(data: Any) -> None:
+    """Per-robot ``("next", "agents", "done"/"terminated")`` from the root ``done`` (fixed-length
+    episodes end for good: terminal for GAE)."""
+    shape = data.get(("next", *REWARD_KEY)).shape
+    done = data.get(("next", "done")).unsqueeze(-1).expand(shape)
+    data.set(("next", "agents", "done"), done.clone())
+    data.set(("next", "agents", "terminated"), done.clone())
+
+
+def train_rl(cfg: RLConfig, out_dir: str | Path) -> dict[str, Any]:
+    """Run PPO fine-tuning; returns the metrics written to ``metrics.json``."""
+    from torchrl.collectors import Collector
+    from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
+    from torchrl.objectives import ClipPPOLoss, ValueEstimators
+
+    from ..hydra_config import world_config
+    from ..training.loggers import LOG_DIR, make_logger
+
+    warnings.filterwarnings("ignore", message="You requested advantage normalization")
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if cfg.threads:
+        torch.set_num_threads(int(cfg.threads))
+    world = world_config(cfg.world)
+    imit = load_imitation(cfg.checkpoint, world) if cfg.init == "imitation" else None
+    net = imitation_net(imit, world, cfg.covered_once, seed=cfg.seed)
+    torch.manual_seed(cfg.seed)
+    actor = make_actor(net, cfg.covered_once)
+    critic = make_critic(
+        world, cfg.n_robots, cfg.max_steps, cfg.covered_once, algorithm=cfg.algorithm
+    )
+    scale = reward_scale(cfg, world)
+    env = make_env(cfg, world, cfg.collector.num_envs, cfg.seed, scale)
+    p = cfg.ppo
+    loss = ClipPPOLoss(
+        actor,
+        critic,
+        clip_epsilon=p.clip,
+        entropy_bonus=p.entropy > 0,
+        entropy_coeff=p.entropy if p.entropy > 0 else None,
+        normalize_advantage=p.normalize_advantage,
+        loss_critic_type="l2",
+    )
+    loss.set_keys(
+        reward=REWARD_KEY,
+        action=ACTION_KEY,
+        sample_log_prob=LOG_PROB_KEY,
+        value=VALUE_KEY,
+        done=("agents", "done"),
+        terminated=("agents", "terminated"),
+    )
+    loss.make_value_estimator(ValueEstimators.GAE, gamma=p.gamma, lmbda=p.lmbda)
+    optim = torch.optim.Adam(
+        [
+            {"params": list(actor.parameters()), "lr": p.lr},
+            {"params": list(critic.parameters()), "lr": p.critic_lr},
+        ]
+    )
+    frames = cfg.collector.num_envs * cfg.max_steps
+    rb = ReplayBuffer(
+        storage=LazyTensorStorage(frames),
+        sampler=SamplerWithoutReplacement(),
+        batch_size=min(p.minibatch, frames),
+    )
+    history: list[dict[str, float]] = []
+    start = 0
+    context = {
+        "world": world.to_dict(),
+        "algorithm": cfg.algorithm,
+        "reward": cfg.reward,
+        "covered_once": cfg.covered_once,
+        "max_steps": cfg.max_steps,
+        "n_robots": cfg.n_robots,
+        "init": cfg.init,
+        "seed": cfg.seed,
+        "ppo": dataclasses.asdict(p),
+        "num_envs": cfg.collector.num_envs,
+    }
+    last = out / LAST
+    if cfg.resume and last.is_file():
+        st = read_checkpoint(last, "rl_state")["state"]
+        if st["context"] != context:
+            diff = sorted(k for k in context if st["context"].get(k) != context[k])
+            raise ValueError(f"cannot resume from {last}: settings differ ({diff})")
+        actor.load_state_dict(st["actor"])
+        critic.load_state_dict(st["critic"])
+        optim.load_state_dict(st["optimizer"])
+        history, start = list(st["history"]), int(st["iteration"])
+    logger = make_logger(cfg.logger, out, LOG_DIR)
+    curve_policy = GreedyPolicy(net, cfg.covered_once)
+
+    def evaluate_curve(i: int) -> float:
+        r = greedy_coverage(cfg, world, curve_policy, cfg.eval_curve_episodes, cfg.eval_seed)
+        return float(r.sum(1).mean())
+
+    collector = Collector(
+        env,
+        actor,
+        frames_per_batch=frames,
+        total_frames=-1,
+        reset_at_each_iter=True,
+        auto_register_policy_transforms=False,
+    )
+    iters = cfg.collector.iterations
+    stop = iters if cfg.stop_after is None else min(iters, int(cfg.stop_after))
+    bar = progress(total=iters, initial=start, desc="ppo", disable=not cfg.progress, unit="it")
+    t0 = time.perf_counter()
+    it = iter(collector)
+    if start == 0 and cfg.eval_every > 0 and not history:
+        history.append({"iteration": 0, "eval_coverage": evaluate_curve(0)})
+    for i in range(start, stop):
+        s = iteration_seed(cfg.seed, i)
+        env.base_env.set_seed(s)
+        torch.manual_seed(s)
+        data = next(it)
+        _expand_done(data)
+        with torch.no_grad():
+            loss.value_estimator(
+                data,
+                params=loss.critic_network_params,
+                target_params=loss.target_critic_network_params,
+            )
+        done = data.get(("next", "done"))[..., 0]
+        ep_cov = team_coverage(data.get(("next", *EPISODE_REWARD_KEY))[done], cfg.reward)
+        rb.empty()
+        rb.extend(data.reshape(-1))
+        actor_on = i >= p.critic_warmup
+        sums = {"loss_objective": 0.0, "loss_critic": 0.0, "entropy": 0.0}
+        steps = 0
+        for _ in range(p.epochs):
+            for _ in range(max(1, frames // rb._batch_size)):
+                sub = rb.sample()
+                lv = loss(sub)
+                total = lv["loss_critic"]
+                if actor_on:
+                    total = total + lv["loss_objective"]
+                    if "loss_entropy" in lv.keys():  # noqa: SIM118 (a TensorDict)
+                        total = total + lv["loss_entropy"]
+                total.backward()
+                torch.nn.utils.clip_grad_norm_(loss.parameters(), p.max_grad_norm)
+                optim.step()
+                optim.zero_grad(set_to_none=True)
+                for k in sums:
+                    if k in lv.keys():  # noqa: SIM118
+                        sums[k] += float(lv[k].detach())
+                steps += 1
+        rec = {
+            "iteration": i + 1,
+            "episode_coverage": float(ep_cov.mean()),
+            **{k: v / steps for k, v in sums.items()},
+            "actor_trained": float(actor_on),
+        }
+        if cfg.eval_every > 0 and ((i + 1) % cfg.eval_every == 0 or i + 1 == iters):
+            rec["eval_coverage"] = evaluate_curve(i + 1)
+        history.append(rec)
+        if logger is not None:
+            for k, v in rec.items():
+                if k != "iteration":
+                    logger.log_scalar(k, v, step=i + 1)
+        bar.update(1)
+        bar.set_postfix(cov=f"{rec['episode_coverage']:.0f}", eval=rec.get("eval_coverage", "-"))
+        if (i + 1) % max(1, cfg.checkpoint_every) == 0 or i + 1 == stop:
+            state = {
+                "actor": actor.state_dict(),
+                "critic": critic.state_dict(),
+                "optimizer": optim.state_dict(),
+                "iteration": i + 1,
+                "history": history,
+                "context": context,
+            }
+            write_checkpoint(last, "rl_state", state, extra={"iteration": i + 1})
+    bar.close()
+    collector.shutdown()
+    wall = time.perf_counter() - t0
+    extra = {"world": world.to_dict(), "init": cfg.init, "covered_once": cfg.covered_once}
+    save_rl_planner(out / PLANNER, net, extra)
+    metrics: dict[str, Any] = {
+        "iterations_done": stop,
+        "train_wall_s": wall,
+        "frames_per_iteration": frames,
+        "history": history,
+        "config": dataclasses.asdict(cfg) if dataclasses.is_dataclass(cfg) else {},
+    }
+    if stop == iters and cfg.eval_episodes > 0:
+        metrics["evaluation"] = final_evaluation(cfg, world, net, imit)
+    metrics["wall_s"] = time.perf_counter() - t0
+    atomic_write_text(json.dumps(metrics, indent=2, default=str) + "\n", out / METRICS)
+    learning_curve(out / CURVE, history, metrics.get("evaluation"))
+    return metrics
+
+
+def final_evaluation(
+    cfg: RLConfig, world: WorldConfig, net: D2CoPlanNet, imit: D2CoPlan | None
+) -> dict[str, Any]:
+    """Greedy RL vs imitation, DG and Expert (per step) on the same seeded episodes, paired."""
+    from ..experiments.closed_loop import baseline_policies, compare
+
+    pols = baseline_policies(world, cfg.covered_once, ["expert", "dg"], seed=cfg.seed)
+    if imit is not None:
+        pols["imitation"] = GreedyPolicy(
+            imitation_net(imit, world, cfg.covered_once), cfg.covered_once
+        )
+    pols["rl"] = GreedyPolicy(net, cfg.covered_once)
+    per = {
+        k: greedy_coverage(cfg, world, v, cfg.eval_episodes, cfg.eval_seed) for k, v in pols.items()
+    }
+    return compare(per, "rl", [k for k in per if k != "rl"])
+
+
+def learning_curve(path: Path, history: list[dict], evaluation: dict | None) -> Path:
+    """Sampled-policy episode coverage per iteration and greedy evaluation points; PNG."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.5, 4.0), layout="constrained")
+    ax = fig.subplots()
+    tr = [(h["iteration"], h["episode_coverage"]) for h in history if "episode_coverage" in h]
+    ev = [(h["iteration"], h["eval_coverage"]) for h in history if "eval_coverage" in h]
+    if tr:
+        ax.plot(*zip(*tr, strict=True), color="#1f6fa8", lw=1, label="training (sampled)")
+    if ev:
+        ax.plot(*zip(*ev, strict=True), "-o", ms=3, color="#b03a2e", label="greedy (eval episodes)")
+    for name, color in (("expert", "#2e7d32"), ("dg", "#7b5ea7")):
+        if evaluation and name in evaluation.get("mean", {}):
+            ax.axhline(evaluation["mean"][name], ls="--", color=color, label=f"{name} (final eval)")
+    ax.set_xlabel("PPO iteration")
+    ax.set_ylabel("episode coverage")
+    ax.grid(alpha=0.4)
+    ax.legend(loc="lower right", fontsize=8)
+    fig.savefig(path, dpi=120)
+    return path
