@@ -12,6 +12,7 @@ import importlib
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from .closed_loop import ClosedLoopOptions
 from .dmp import DMPExperimentOptions
 from .generalization import GeneralizationOptions
 from .report import ReportConfig
@@ -32,6 +33,7 @@ EXPERIMENTS: dict[str, Experiment] = {
     "generalization": Experiment(GeneralizationOptions, f"{__name__}.generalization"),
     "dmp": Experiment(DMPExperimentOptions, f"{__name__}.dmp"),
     "report": Experiment(ReportConfig, f"{__name__}.report"),
+    "closed_loop": Experiment(ClosedLoopOptions, f"{__name__}.closed_loop"),
 }
 """``evaluate.kind`` -> its entry (the ConfigStore schema is ``evaluate/<name>_schema``)."""
 

@@ -1,0 +1,250 @@
+"""Closed-loop benchmark (``python -m d2coplan.evaluate experiment=closed_loop``).
+
+Cumulative team coverage over episodes of every length in ``evaluate.steps`` (default 10 and 20),
+static and moving targets, with and without ``covered_once``, for Random, DG, the Expert
+replanning greedily every step (centralized, privileged), the imitation D2CoPlan
+(``planner.checkpoint``) and the RL-fine-tuned D2CoPlan (``evaluate.rl_checkpoint``, an
+``rl_planner.pt`` of ``python -m d2coplan.rl``). Every planner of a setting drives the same
+seeded episodes (the env is reseeded before each); differences are reported with paired bootstrap
+intervals (:func:`~d2coplan.evaluation.paired_bootstrap`) over episodes, in points of the Expert's
+coverage. Writes ``closed_loop.md``, ``closed_loop.json`` and ``closed_loop_coverage.png``.
+
+With ``covered_once`` the Expert plans on ``("privileged", "uncovered_targets")``; DG, Random and
+both D2CoPlans read only ``("agents", ...)`` keys (their windows drop what the team covered; the
+RL actor also sees the covered window). Moving targets reuse the static imitation planner on the
+current window (no map predictor here).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from ..evaluation import paired_bootstrap
+from ..io import atomic_write_text
+from ..paths import resolve_path
+from ..world import WorldConfig
+
+PLANNERS = ("random", "dg", "expert", "imitation", "rl")
+
+
+@dataclass
+class ClosedLoopOptions:
+    """The ``evaluate`` node of ``experiment=closed_loop`` (unknown keys raise)."""
+
+    kind: str = "closed_loop"
+    planners: list[str] = field(default_factory=lambda: list(PLANNERS))
+    episodes: int = 64  # seeded episodes per setting (the same for every planner)
+    n_robots: int = 20
+    steps: list[int] = field(default_factory=lambda: [10, 20])  # episode lengths T
+    moving: list[bool] = field(default_factory=lambda: [False, True])
+    covered_once: list[bool] = field(default_factory=lambda: [False, True])
+    seed: int = 777
+    rl_checkpoint: str | None = None  # rl_planner.pt of python -m d2coplan.rl
+    reference: str = "expert"  # differences are in points of this planner's coverage
+    n_boot: int = 2000
+
+    def __post_init__(self) -> None:
+        bad = [p for p in self.planners if p not in PLANNERS]
+        if bad:
+            raise ValueError(f"unknown planner(s) {bad}; allowed: {list(PLANNERS)}")
+        if self.episodes < 2 or not self.steps or min(self.steps) < 1:
+            raise ValueError("evaluate.episodes must be >= 2 and evaluate.steps >= 1")
+
+
+@torch.no_grad()
+def episode_rewards(
+    world: WorldConfig,
+    policy: Any,
+    n_robots: int,
+    steps: int,
+    covered_once: bool,
+    episodes: int,
+    seed: int,
+) -> torch.Tensor:
+    """Team coverage per step of ``policy`` on ``episodes`` seeded episodes: float64 ``[E, T]``."""
+    from ..envs import CoverageEnv
+
+    env = CoverageEnv(
+        num_envs=episodes,
+        n_robots=n_robots,
+        world=world,
+        max_steps=steps,
+        covered_once=covered_once,
+        seed=seed,
+    )
+    env.set_seed(seed)
+    r = env.rollout(steps, policy)
+    return r["next", "agents", "reward"][..., 0, 0].double()  # team reward, [E, T]
+
+
+def baseline_policies(
+    world: WorldConfig, covered_once: bool, names: list[str], seed: int = 0
+) -> dict[str, Any]:
+    """TorchRL policies for ``random``, ``dg`` (agents' keys only) and ``expert`` (privileged)."""
+    from ..envs import (
+        TARGETS_KEY,
+        UNCOVERED_KEY,
+        DecentralizedPolicy,
+        PlannerPolicy,
+        RandomPolicy,
+    )
+    from ..planners import DecentralizedGreedy, Expert
+
+    out: dict[str, Any] = {}
+    for name in names:
+        if name == "random":
+            out[name] = RandomPolicy(seed)
+        elif name == "dg":
+            out[name] = DecentralizedPolicy(
+                DecentralizedGreedy(world), world, covered_once=covered_once
+            )
+        elif name == "expert":
+            key = UNCOVERED_KEY if covered_once else TARGETS_KEY
+            out[name] = PlannerPolicy(Expert(world), world, key)
+    return out
+
+
+def compare(
+    per_step: dict[str, torch.Tensor],
+    against: str,
+    others: list[str],
+    reference: str = "expert",
+    n_boot: int = 2000,
+) -> dict[str, Any]:
+    """Means and paired intervals of ``against - other`` per episode, in Expert points.
+
+    ``per_step``: name -> float ``[E, T]``. Returns ``{"mean": {name: coverage}, "ratio":
+    {name: % of reference}, "diff": {other: {"mean", "low", "high", "n"} in points}}``.
+    """
+    cum = {k: v.sum(1) for k, v in per_step.items()}
+    ref = cum.get(reference)
+    out: dict[str, Any] = {"mean": {k: float(v.mean()) for k, v in cum.items()}}
+    if ref is None:
+        return out
+    scale = 100.0 / float(ref.mean().clamp_min(1e-9))
+    out["ratio"] = {k: float(v.mean()) * scale for k, v in cum.items()}
+    if against in cum:
+        out["diff"] = {
+            o: paired_bootstrap(cum[against] * scale, cum[o] * scale, n_boot=n_boot)
+            for o in others
+            if o in cum and o != against
+        }
+    return out
+
+
+def closed_loop_options(node: Any) -> ClosedLoopOptions:
+    """Typed options from a DictConfig or mapping (unknown or ill-typed keys raise)."""
+    plain = OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else node
+    base = OmegaConf.structured(ClosedLoopOptions)
+    return OmegaConf.to_object(OmegaConf.merge(base, dict(plain or {})))
+
+
+def _learned(cfg: Any, world: WorldConfig, opts: ClosedLoopOptions, cov: bool) -> dict[str, Any]:
+    from ..rl.actor import GreedyPolicy, imitation_net
+    from ..rl.ppo import load_imitation, load_rl_planner
+
+    out: dict[str, Any] = {}
+    path = cfg.planner.get("checkpoint") if "planner" in cfg else None
+    if "imitation" in opts.planners and path:
+        model = load_imitation(resolve_path(path), world)
+        out["imitation"] = GreedyPolicy(imitation_net(model, world, cov), cov)
+    if "rl" in opts.planners and opts.rl_checkpoint:
+        net, _ = load_rl_planner(resolve_path(opts.rl_checkpoint))
+        out["rl"] = GreedyPolicy(net, cov)
+    return out
+
+
+def run(cfg: Any, output_dir: str | Path) -> dict[str, Any]:
+    """Every setting x planner on the same seeded episodes; table, JSON and plot."""
+    from ..hydra_config import world_config
+
+    output_dir = Path(output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    opts = closed_loop_options(cfg.evaluate)
+    base = world_config(cfg.world)
+    results: list[dict[str, Any]] = []
+    curves: dict[str, dict[str, list[float]]] = {}
+    for moving in opts.moving:
+        world = dataclasses.replace(base, moving=bool(moving))
+        for cov in opts.covered_once:
+            pols = baseline_policies(world, cov, opts.planners, seed=opts.seed)
+            pols.update(_learned(cfg, world, opts, cov))
+            for t in opts.steps:
+                per = {
+                    k: episode_rewards(world, p, opts.n_robots, t, cov, opts.episodes, opts.seed)
+                    for k, p in pols.items()
+                }
+                best = "rl" if "rl" in per else ("imitation" if "imitation" in per else "dg")
+                res = compare(per, best, list(per), opts.reference, opts.n_boot)
+                setting = f"{'moving' if moving else 'static'}, T={t}, covered_once={cov}"
+                results.append({"setting": setting, "against": best, **res})
+                curves[setting] = {k: v.cumsum(1).mean(0).tolist() for k, v in per.items()}
+                print(f"{setting}: " + ", ".join(f"{k} {v:.0f}" for k, v in res["mean"].items()))
+    table = markdown_table(results, opts)
+    files = {
+        "markdown": output_dir / "closed_loop.md",
+        "json": output_dir / "closed_loop.json",
+        "coverage_png": output_dir / "closed_loop_coverage.png",
+    }
+    atomic_write_text(table + "\n", files["markdown"])
+    atomic_write_text(json.dumps({"results": results, "curves": curves}, indent=2), files["json"])
+    coverage_figure(files["coverage_png"], curves)
+    print(table, flush=True)
+    return {"results": results, "files": {k: str(v) for k, v in files.items()}}
+
+
+def markdown_table(results: list[dict[str, Any]], opts: ClosedLoopOptions) -> str:
+    """One row per setting: mean episode coverage per planner (% of Expert) and paired diffs."""
+    names = [p for p in PLANNERS if any(p in r["mean"] for r in results)]
+    lines = [
+        f"Closed loop: {opts.episodes} seeded episodes per setting, {opts.n_robots} robots, "
+        f"seed {opts.seed}. Coverage (% of {opts.reference}); diff = paired bootstrap 95 % "
+        f"interval of the best learned planner minus each, in points of {opts.reference}.",
+        "",
+        "| setting | " + " | ".join(names) + " | diffs |",
+        "|---|" + "---|" * len(names) + "---|",
+    ]
+    for r in results:
+        cells = []
+        for n in names:
+            m = r["mean"].get(n)
+            pct = r.get("ratio", {}).get(n)
+            cells.append("–" if m is None else f"{m:.0f} ({pct:.1f} %)" if pct else f"{m:.0f}")
+        diffs = "; ".join(
+            f"{r['against']}−{o}: {d['mean']:+.2f} [{d['low']:+.2f}, {d['high']:+.2f}]"
+            for o, d in r.get("diff", {}).items()
+        )
+        lines.append(f"| {r['setting']} | " + " | ".join(cells) + f" | {diffs} |")
+    return "\n".join(lines)
+
+
+def coverage_figure(path: Path, curves: dict[str, dict[str, list[float]]]) -> Path:
+    """Mean cumulative coverage over time, one panel per setting; PNG."""
+    from matplotlib.figure import Figure
+
+    n = len(curves)
+    cols = min(4, max(1, n))
+    rows = (n + cols - 1) // cols
+    fig = Figure(figsize=(3.6 * cols, 3.0 * rows), layout="constrained")
+    axes = fig.subplots(rows, cols, squeeze=False)
+    colors = {"random": "#999999", "dg": "#7b5ea7", "expert": "#2e7d32"}
+    colors |= {"imitation": "#1f6fa8", "rl": "#b03a2e"}
+    for ax, (setting, per) in zip(axes.flat, curves.items(), strict=False):
+        for name, c in per.items():
+            ax.plot(range(1, len(c) + 1), c, color=colors.get(name), label=name, lw=1.3)
+        ax.set_title(setting, fontsize=8)
+        ax.set_xlabel("step")
+        ax.grid(alpha=0.4)
+    axes.flat[0].set_ylabel("cumulative coverage")
+    axes.flat[0].legend(fontsize=7)
+    for ax in list(axes.flat)[n:]:
+        ax.set_visible(False)
+    fig.savefig(path, dpi=110)
+    return path

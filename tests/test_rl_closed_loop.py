@@ -1,0 +1,80 @@
+"""The closed-loop benchmark: its Expert-per-step episodes equal a hand-written loop."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from d2coplan.experiments.closed_loop import baseline_policies, episode_rewards, run
+from d2coplan.planners import Expert
+from d2coplan.world import Scenes, chosen_footprints, next_cells, sample_scenes, union_mask
+from rl_helpers import WORLD, tiny_checkpoint, tiny_rl_config
+
+
+def _hand_loop(
+    covered_once: bool, episodes: int, robots: int, steps: int, seed: int
+) -> torch.Tensor:
+    """Expert replanning every step on what is still worth covering: total per episode [E]."""
+    gen = torch.Generator().manual_seed(seed)
+    scenes = sample_scenes(WORLD, episodes, robots, gen)
+    targets, pos = scenes.targets, scenes.robots
+    covered = torch.zeros_like(targets)
+    expert, total = Expert(WORLD), torch.zeros(episodes, dtype=torch.float64)
+    for _ in range(steps):
+        worth = targets & ~covered if covered_once else targets
+        now = Scenes(targets=worth, robots=pos, batch_size=[episodes])
+        act = expert(now)
+        seen = union_mask(chosen_footprints(WORLD, now, act), WORLD.grid)
+        total += (seen & worth).flatten(1).sum(1).double()
+        covered |= seen & targets
+        cells = next_cells(WORLD, pos)
+        pos = cells.gather(2, act[..., None, None].expand(-1, -1, 1, 2)).squeeze(2)
+    return total
+
+
+@pytest.mark.parametrize("covered_once", [False, True])
+def test_expert_per_step_equals_a_hand_written_loop(covered_once, one_thread):
+    pol = baseline_policies(WORLD, covered_once, ["expert"])["expert"]
+    got = episode_rewards(WORLD, pol, 4, 6, covered_once, 5, seed=11).sum(1)
+    want = _hand_loop(covered_once, 5, 4, 6, 11)
+    assert torch.equal(got, want)
+    assert want.min() > 0
+
+
+def test_covered_once_counts_less_than_recounting(one_thread):
+    pol = baseline_policies(WORLD, False, ["expert"])["expert"]
+    again = episode_rewards(WORLD, pol, 4, 6, False, 5, seed=11).sum(1)
+    once = _hand_loop(True, 5, 4, 6, 11)
+    assert (once <= again).all() and (once < again).any()
+
+
+def test_benchmark_writes_table_and_plot(tmp_path, one_thread):
+    from d2coplan.rl.ppo import PLANNER, train_rl
+
+    ck = tiny_checkpoint(tmp_path / "planner.pt")
+    train_rl(tiny_rl_config(ck, collector=tiny_rl_config(ck).collector), tmp_path / "rl")
+    cfg = OmegaConf.create(
+        {
+            "world": WORLD.to_dict(),
+            "planner": {"checkpoint": str(ck)},
+            "evaluate": {
+                "episodes": 4,
+                "n_robots": 3,
+                "steps": [2, 3],
+                "moving": [False, True],
+                "covered_once": [False, True],
+                "rl_checkpoint": str(tmp_path / "rl" / PLANNER),
+                "n_boot": 50,
+            },
+        }
+    )
+    out = run(cfg, tmp_path / "bench")
+    assert len(out["results"]) == 8
+    first = out["results"][0]
+    assert set(first["mean"]) == {"random", "dg", "expert", "imitation", "rl"}
+    assert first["ratio"]["expert"] == pytest.approx(100.0)
+    assert set(first["diff"]) == {"random", "dg", "expert", "imitation"}
+    text = (tmp_path / "bench" / "closed_loop.md").read_text()
+    assert "moving, T=3, covered_once=True" in text
+    assert (tmp_path / "bench" / "closed_loop_coverage.png").stat().st_size > 0
