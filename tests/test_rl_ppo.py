@@ -53,6 +53,18 @@ def test_resume_continues_the_same_curve(tmp_path, one_thread):
     assert other != full  # the equality above is not vacuous
 
 
+def test_training_leaves_the_imitation_network_untouched(one_thread):
+    from d2coplan.rl.actor import imitation_net
+
+    model = tiny_model()
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    net = imitation_net(model, WORLD, False)
+    with torch.no_grad():
+        for p in net.parameters():
+            p.add_(1.0)
+    assert all(torch.equal(before[k], v) for k, v in model.state_dict().items())
+
+
 def test_resume_refuses_other_settings(tmp_path, one_thread):
     import pytest
 

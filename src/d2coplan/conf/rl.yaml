@@ -13,24 +13,24 @@ n_robots: 20  # robots per episode
 init: imitation  # imitation (from checkpoint) | scratch
 checkpoint: null  # planner.pt of python -m d2coplan.train (needed by init=imitation)
 collector:  # TorchRL Collector
-  num_envs: 16  # episodes per batch (frames_per_batch = num_envs * max_steps)
-  iterations: 60  # PPO iterations (collector batches)
+  num_envs: 8  # episodes per batch (frames_per_batch = num_envs * max_steps)
+  iterations: 30  # PPO iterations (collector batches)
 ppo:  # ClipPPOLoss + GAE + Adam
-  epochs: 4  # passes over each batch
-  minibatch: 64  # frames per gradient step (sampled without replacement)
+  epochs: 2  # passes over each batch
+  minibatch: 40  # frames per gradient step (sampled without replacement)
   clip: 0.2  # clip epsilon
   entropy: 0.0  # entropy bonus coefficient
   gamma: 1.0  # GAE discount (1: the episode's coverage)
   lmbda: 0.95  # GAE lambda
-  lr: 3.0e-5  # actor learning rate
+  lr: 1.0e-4  # actor learning rate
   critic_lr: 1.0e-3  # critic learning rate
   max_grad_norm: 1.0  # gradient-norm clip
-  critic_warmup: 5  # first iterations train the critic only
+  critic_warmup: 3  # first iterations train the critic only
   reward_scale: 0.0  # 0: 1 / (n_robots * world.step) for team rewards
   normalize_advantage: true  # ClipPPOLoss normalize_advantage
-eval_episodes: 64  # final greedy evaluation: RL vs imitation, DG, Expert on the same episodes
+eval_episodes: 48  # final greedy evaluation: RL vs imitation, DG, Expert on the same episodes
 eval_every: 10  # greedy evaluation every k iterations for the learning curve (0: never)
-eval_curve_episodes: 16  # episodes of that evaluation
+eval_curve_episodes: 8  # episodes of that evaluation
 eval_seed: 777  # seed of the evaluation episodes
 logger: csv  # torchrl logger: csv | tensorboard | wandb | none
 progress: true  # tqdm bar with the episode coverage

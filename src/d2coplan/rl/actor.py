@@ -264,6 +264,10 @@ def imitation_net(
             step=world.step,
             sensing_range=world.sensing_range,
         )
+    else:
+        import copy
+
+        model = copy.deepcopy(model)  # never train the caller's (imitation) network in place
     if covered_once:
         model = widen_model(model)
     return D2CoPlanNet(model, covered_once)

@@ -17,8 +17,8 @@ REWARDS = ("team", "marginal")
 class CollectorConfig:
     """TorchRL ``Collector``: ``num_envs`` episodes of ``max_steps`` steps per batch."""
 
-    num_envs: int = 16  # envs stepped in lockstep; a batch is num_envs whole episodes
-    iterations: int = 60  # collector batches (PPO iterations)
+    num_envs: int = 8  # envs stepped in lockstep; a batch is num_envs whole episodes
+    iterations: int = 30  # collector batches (PPO iterations)
 
     def __post_init__(self) -> None:
         for name in ("num_envs", "iterations"):
@@ -30,16 +30,16 @@ class CollectorConfig:
 class PPOConfig:
     """``ClipPPOLoss`` + ``GAE`` settings and the optimiser."""
 
-    epochs: int = 4  # passes over each batch
-    minibatch: int = 64  # frames (env steps, all robots) per gradient step
+    epochs: int = 2  # passes over each batch
+    minibatch: int = 40  # frames (env steps, all robots) per gradient step
     clip: float = 0.2  # PPO clip epsilon
     entropy: float = 0.0  # entropy bonus coefficient
     gamma: float = 1.0  # GAE discount (finite episodes: 1 is the episode's coverage)
     lmbda: float = 0.95  # GAE lambda
-    lr: float = 3.0e-5  # actor learning rate (small: fine-tuning an imitation planner)
+    lr: float = 1.0e-4  # actor learning rate (small: fine-tuning an imitation planner)
     critic_lr: float = 1.0e-3  # critic learning rate
     max_grad_norm: float = 1.0  # gradient clipping
-    critic_warmup: int = 5  # first iterations train the critic only
+    critic_warmup: int = 3  # first iterations train the critic only
     reward_scale: float = 0.0  # reward multiplier for the loss (0: 1 / (n_robots * world.step))
     normalize_advantage: bool = True  # ClipPPOLoss normalize_advantage
 
@@ -68,9 +68,9 @@ class RLConfig:
     checkpoint: str | None = None  # planner.pt of python -m d2coplan.train (init=imitation)
     collector: CollectorConfig = field(default_factory=CollectorConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
-    eval_episodes: int = 64  # greedy evaluation episodes at the end (same seeds for every planner)
+    eval_episodes: int = 48  # greedy evaluation episodes at the end (same seeds for every planner)
     eval_every: int = 10  # greedy evaluation on eval_curve_episodes every k iterations (0: never)
-    eval_curve_episodes: int = 16
+    eval_curve_episodes: int = 8
     eval_seed: int = 777  # seed of the evaluation episodes (never used for training)
     logger: str = "csv"  # torchrl logger: csv | tensorboard | wandb | none
     progress: bool = True
