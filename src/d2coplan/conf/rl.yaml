@@ -14,7 +14,7 @@ init: imitation  # imitation (from checkpoint) | scratch
 checkpoint: null  # planner.pt of python -m d2coplan.train (needed by init=imitation)
 collector:  # TorchRL Collector
   num_envs: 8  # episodes per batch (frames_per_batch = num_envs * max_steps)
-  iterations: 30  # PPO iterations (collector batches)
+  iterations: 60  # PPO iterations (collector batches); ~27 min on this 2-core machine (load 2-11)
 ppo:  # ClipPPOLoss + GAE + Adam
   epochs: 2  # passes over each batch
   minibatch: 40  # frames per gradient step (sampled without replacement)

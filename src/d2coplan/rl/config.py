@@ -18,7 +18,7 @@ class CollectorConfig:
     """TorchRL ``Collector``: ``num_envs`` episodes of ``max_steps`` steps per batch."""
 
     num_envs: int = 8  # envs stepped in lockstep; a batch is num_envs whole episodes
-    iterations: int = 30  # collector batches (PPO iterations)
+    iterations: int = 60  # collector batches (PPO iterations)
 
     def __post_init__(self) -> None:
         for name in ("num_envs", "iterations"):
