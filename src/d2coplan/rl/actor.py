@@ -50,6 +50,15 @@ def first_conv(model: D2CoPlan) -> nn.Conv2d:
     return convs[0]
 
 
+def has_first_conv(model: D2CoPlan) -> bool:
+    """Whether the encoder reads its input channels through a convolution (crop, full)."""
+    try:
+        first_conv(model)
+    except TypeError:
+        return False
+    return True
+
+
 def widen_model(model: D2CoPlan, extra: int = 1) -> D2CoPlan:
     """A copy of ``model`` with ``extra`` more input channels whose first-conv weights are zero.
 
@@ -268,6 +277,9 @@ def imitation_net(
         import copy
 
         model = copy.deepcopy(model)  # never train the caller's (imitation) network in place
-    if covered_once:
+    # the covered window as an extra, zero-weighted conv channel where the encoder has a conv; a
+    # parameter-free encoder (the count encoder) still sees it, as channel 0 = window & ~covered
+    channel = covered_once and has_first_conv(model)
+    if channel:
         model = widen_model(model)
-    return D2CoPlanNet(model, covered_once)
+    return D2CoPlanNet(model, channel)
