@@ -15,6 +15,7 @@ TINY_WORLD = ["world.grid=40", "world.step=8", "world.sensing_range=3", "world.c
 TINY_TRAIN = [
     "data.n_scenes=30",
     "data.n_robots=6",
+    "data.fresh_per_epoch=null",
     "train.epochs=1",
     "train.batch_size=8",
     "train.progress=false",

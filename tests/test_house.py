@@ -17,7 +17,7 @@ import d2coplan
 
 SRC = Path(d2coplan.__file__).parent
 
-ENTRY_POINTS = {"train.py", "evaluate.py", "data/__main__.py", "export.py"}
+ENTRY_POINTS = {"train.py", "evaluate.py", "data/__main__.py", "export.py", "rl/__main__.py"}
 """``python -m d2coplan.<name>`` commands: they compose a config and call the library."""
 
 LOADER = {"hydra_config.py", "configs.py"}

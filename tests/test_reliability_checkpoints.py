@@ -272,7 +272,7 @@ def test_the_train_command_refuses_a_missing_checkpoint_and_keeps_a_refused_runs
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert again.returncode != 0 and "cannot resume" in again.stderr
-    assert "world" in again.stderr.split("cannot resume", 1)[1][:400]
+    assert "world: saved" in again.stderr.split("cannot resume", 1)[1]
     assert (run / ".hydra" / "config.yaml").read_text() == original
 
 

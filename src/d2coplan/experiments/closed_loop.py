@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from omegaconf import DictConfig, OmegaConf
 
 from ..evaluation import paired_bootstrap
 from ..io import atomic_write_text
@@ -140,10 +139,10 @@ def compare(
 
 
 def closed_loop_options(node: Any) -> ClosedLoopOptions:
-    """Typed options from a DictConfig or mapping (unknown or ill-typed keys raise)."""
-    plain = OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else node
-    base = OmegaConf.structured(ClosedLoopOptions)
-    return OmegaConf.to_object(OmegaConf.merge(base, dict(plain or {})))
+    """The typed options (``config.evaluate`` already is; a plain mapping is checked here)."""
+    if isinstance(node, ClosedLoopOptions):
+        return node
+    return ClosedLoopOptions(**dict(node or {}))
 
 
 def _learned(cfg: Any, world: WorldConfig, opts: ClosedLoopOptions, cov: bool) -> dict[str, Any]:

@@ -5,8 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from omegaconf import MISSING
-
 from .actor import ALGORITHMS
 
 INITS = ("imitation", "scratch")
@@ -58,7 +56,7 @@ class PPOConfig:
 class RLConfig:
     """The top-level config of ``python -m d2coplan.rl`` (``conf/rl.yaml``)."""
 
-    world: Any = MISSING  # the world group (conf/world), typed by world_schema
+    world: Any = "???"  # the world group (conf/world), typed by world_schema
     algorithm: str = "mappo"  # mappo (centralized critic) | ippo (per-robot critic)
     reward: str = "team"  # team | marginal
     covered_once: bool = True  # a target counts once per episode

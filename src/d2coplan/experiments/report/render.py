@@ -30,7 +30,7 @@ def _scale_table(rep: Report, sections: list[Section]) -> str:
         ("training scenes per planner", f"{b.data.n_scenes} (60/20/20 split)", "40 000"),
         ("epochs", f"{b.train.epochs}", "1 500"),
         ("planner", f"encoder {str(b.planner.encoder._target_).rsplit('.', 1)[-1]} "
-                    f"{list(b.planner.encoder.channels)}, GNN "
+                    f"{list(getattr(b.planner.encoder, 'channels', []))}, GNN "
                     f"{list(b.planner.gnn.features)}", "full [4, 8, 16], GNN [512, 128]"),
         ("scaling: team sizes x trials", f"{list(sc.n_robots)} x {sc.trials}", "4...50 x 1000"),
         ("Tables I/II: trials per cell", f"{g.trials}", "1000"),
