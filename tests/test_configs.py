@@ -328,6 +328,7 @@ def test_ill_typed_value_in_any_group_fails_at_composition(hydra_conf, override)
         ("train.eval_batch_size=0", "train.eval_batch_size=0"),
         ("planner.gnn.features=[0]", "planner.gnn.features"),
         ("data.n_scenes=2", "data.n_scenes=2"),
+        ("evaluate.batch_size=0", "evaluate.batch_size=0"),
     ],
 )
 def test_values_that_cannot_train_are_refused_when_loaded(hydra_conf, override, message):
@@ -339,3 +340,38 @@ def test_gnn_is_an_alias_of_d2coplan(hydra_conf):
     assert OmegaConf.to_container(_compose(["planner=gnn"]).planner) == OmegaConf.to_container(
         _compose(["planner=d2coplan"]).planner
     )
+
+
+ENCODERS = sorted(o for g, o in OPTIONS if g == "planner/encoder")
+
+
+@pytest.mark.parametrize("encoder", ENCODERS)
+def test_every_encoder_option_builds_a_working_checkpointable_permutation_equivariant_d2coplan(
+    hydra_conf, encoder, tmp_path
+):
+    """A new encoder YAML gets these checks for free: shape, gradient, robot permutation,
+    checkpoint round trip."""
+    from d2coplan.data import scenes_to_batch
+    from d2coplan.nn import load_model, save_checkpoint
+    from d2coplan.world import sample_scenes
+
+    run = load(_compose([f"planner/encoder={encoder}", "planner.gnn.features=[8,4]", *[
+        "world.grid=40", "world.step=8", "world.sensing_range=3", "world.comm_range=12"]]))  # fmt: skip
+    world = world_config(run.world)
+    torch.manual_seed(0)
+    model = build_model(run.planner, world)
+    scenes = sample_scenes(world, 2, 5, torch.Generator().manual_seed(1))
+    logits = model.train()(scenes_to_batch(world, scenes))
+    assert logits.shape == (10, 5) and torch.isfinite(logits).all()
+    logits.sum().backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in model.parameters())
+    model.eval()
+    perm = torch.tensor([3, 0, 4, 1, 2])
+    permuted = scenes.clone()
+    permuted.robots[0] = scenes.robots[0, perm]
+    ref = model(scenes_to_batch(world, scenes)).view(2, 5, 5)
+    out = model(scenes_to_batch(world, permuted)).view(2, 5, 5)
+    torch.testing.assert_close(out[0], ref[0, perm], rtol=1e-4, atol=1e-5)
+    path = save_checkpoint(tmp_path / "m.pt", model, {"world": world.to_dict()})
+    loaded, _ = load_model(path)
+    assert torch.equal(loaded(scenes_to_batch(world, scenes)), ref.view(10, 5))

@@ -299,3 +299,18 @@ def test_env_step_refuses_float_nan_out_of_range_and_missing_actions():
     td = env.reset()
     td["agents", "action"] = torch.full((2, 3), 4, dtype=torch.long)
     assert env.step(td)["next", "agents", "reward"].shape == (2, 3, 1)
+
+
+def test_a_planner_cache_entry_that_is_a_file_fails_before_training(tmp_path):
+    from d2coplan import reuse
+
+    calls = []
+    (tmp_path / "planner-abc").write_text("not a folder")
+    with pytest.raises(NotADirectoryError, match="planner-abc is a file"):
+        reuse._entry("planner", "abc", {}, tmp_path, lambda t: calls.append(t) or {}, bool, "x")
+    assert calls == []  # nothing was built
+    root_file = tmp_path / "root"
+    root_file.write_text("")
+    with pytest.raises(NotADirectoryError, match="root is a file"):
+        reuse._entry("planner", "abc", {}, root_file, lambda t: calls.append(t) or {}, bool, "x")
+    assert calls == []

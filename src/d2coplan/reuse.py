@@ -173,6 +173,12 @@ def _entry(
     """Shared cache logic: ``(manifest, folder, reused, seconds)``."""
     t0 = time.perf_counter()
     folder = root / f"{kind}-{key}"
+    for path in (root, folder):  # refuse before any training: a file where a folder must go
+        if path.exists() and not path.is_dir():
+            raise NotADirectoryError(
+                f"cache entry path {path} is a file, not a folder; move it away or set "
+                "data.cache_dir (or evaluate.cache_dir) to another folder"
+            )
     manifest = _read_manifest(folder, key)
     if manifest is not None and valid(folder):
         log.info("reused %s %s [key %s] from %s", kind, label, key, folder)

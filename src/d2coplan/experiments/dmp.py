@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 from matplotlib.figure import Figure
 
+from ..evaluation import paired_bootstrap
 from ..hydra_config import compose_config, override, patched
 from ..io import atomic_write_text
 from ..mappers import DMPMapperConfig
@@ -214,9 +215,16 @@ def run(config: Config, output_dir: str | Path) -> dict[str, Any]:
         "regimes": results,
         "shared_pretrain": shared_pretrain,
         "fig6": {k: float(torch.tensor(v, dtype=torch.float64).mean()) for k, v in fig6.items()},
-        "frozen_beats_separate_beats_joint": _ordered(results, ("frozen", "separate", "joint")),
+        # an ordering is claimed only where every paired 95 % interval excludes zero
+        "frozen_beats_separate_beats_joint": _ordered(per_scene, ("frozen", "separate", "joint")),
+        "regime_intervals": _pairwise(per_scene, ("frozen", "separate", "joint")),
         "dmp_d2coplan_beats_dmp_dg": (
-            _mean(fig6["dmp_d2coplan"]) > _mean(fig6["dmp_dg"])
+            paired_bootstrap(fig6["dmp_d2coplan"], fig6["dmp_dg"])["low"] > 0
+            if "dmp_d2coplan" in fig6 and "dmp_dg" in fig6
+            else None
+        ),
+        "dmp_d2coplan_minus_dmp_dg": (
+            paired_bootstrap(fig6["dmp_d2coplan"], fig6["dmp_dg"])
             if "dmp_d2coplan" in fig6 and "dmp_dg" in fig6
             else None
         ),
@@ -229,12 +237,17 @@ def run(config: Config, output_dir: str | Path) -> dict[str, Any]:
     return summary
 
 
-def _mean(v: list[float]) -> float:
-    return float(torch.tensor(v, dtype=torch.float64).mean())
+def _pairwise(per: dict[str, dict[str, list[float]]], order: tuple[str, ...]) -> dict[str, Any]:
+    """Paired intervals of DMP + D2CoPlan between consecutive regimes of ``order`` (same episodes)."""
+    out: dict[str, Any] = {}
+    for a, b in zip(order, order[1:], strict=False):
+        if a in per and b in per:
+            out[f"{a}_minus_{b}"] = paired_bootstrap(per[a]["dmp_d2coplan"], per[b]["dmp_d2coplan"])
+    return out
 
 
-def _ordered(results: dict[str, dict[str, Any]], order: tuple[str, ...]) -> bool | None:
-    if not all(k in results for k in order):
+def _ordered(per: dict[str, dict[str, list[float]]], order: tuple[str, ...]) -> bool | None:
+    """``order`` holds (each regime beats the next) only where every paired interval is above 0."""
+    if not all(k in per for k in order):
         return None
-    vals = [results[k]["coverage_dmp_d2coplan"] for k in order]
-    return all(a > b for a, b in zip(vals, vals[1:], strict=False))
+    return all(ci["low"] > 0 for ci in _pairwise(per, order).values())

@@ -71,6 +71,13 @@ class ScalingConfig:
             )
         if int(self.trials) < 1 or int(self.timing_trials) < 1:
             raise ValueError("evaluate.trials and evaluate.timing_trials must be >= 1")
+        if int(self.batch_size) < 1:
+            raise ValueError(
+                f"evaluate.batch_size={self.batch_size} is out of range; allowed: >= 1"
+            )
+        bad_n = [n for n in self.n_robots if int(n) < 1]
+        if not self.n_robots or bad_n:
+            raise ValueError(f"evaluate.n_robots={list(self.n_robots)}: team sizes must be >= 1")
 
 
 def learned_planner(config: Config, output_dir: Path, world) -> tuple[Any, Path]:

@@ -278,7 +278,7 @@ class Report:
             "",
             "| claim | paper | ours |",
             "|---|---|---|",
-            "| DMP + D2CoPlan (frozen) covers more than DMP + DG | yes | "
+            "| DMP + D2CoPlan (frozen) covers more than DMP + DG (95 % interval above 0) | yes | "
             + yes_no(res.get("dmp_d2coplan_beats_dmp_dg"))
             + (
                 f" ({fig6['dmp_d2coplan']:.1f} vs {fig6['dmp_dg']:.1f} targets)"
@@ -286,7 +286,9 @@ class Report:
                 else ""
             )
             + " |",
-            "| frozen is the best regime | yes | "
+            "| frozen > separate > joint (each paired interval above 0) | yes | "
+            + yes_no(res.get("frozen_beats_separate_beats_joint"))
+            + "; "
             + ("ordering: " + " > ".join(order) if order else "-")
             + " |",
         ]

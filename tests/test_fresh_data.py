@@ -1,0 +1,55 @@
+"""Fresh labelled scenes every epoch: reproducible from the shuffle generator, new each epoch,
+never the cached validation and test scenes, and labelled by the Expert."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import torch
+
+from d2coplan.data import generate
+from d2coplan.pipeline import fresh_batches
+from d2coplan.planners import Expert
+from d2coplan.world import WorldConfig
+
+WORLD = WorldConfig(grid=40, step=8, sensing_range=3, comm_range=12.0)
+DATA = SimpleNamespace(fresh_per_epoch=12, chunk=5, n_robots=4, seed=0)
+
+
+def _epoch(source, g):
+    batches = list(source(g))
+    return torch.cat([b.local_window for b in batches]), torch.cat([b.y for b in batches])
+
+
+def test_fresh_epochs_replay_exactly_from_the_generator_and_differ_between_epochs() -> None:
+    source = fresh_batches(WORLD, DATA, batch_size=5)
+    g = torch.Generator().manual_seed(3)
+    first = _epoch(source, g)
+    state = g.get_state()
+    second = _epoch(source, g)
+    assert not torch.equal(first[0], second[0])  # a new draw of scenes every epoch
+    g2 = torch.Generator()
+    g2.set_state(state)  # a resumed run restores the generator: the same epoch again
+    again = _epoch(source, g2)
+    assert torch.equal(again[0], second[0]) and torch.equal(again[1], second[1])
+
+
+def test_fresh_scenes_are_expert_labelled_and_never_the_cached_scenes() -> None:
+    cached = generate(WORLD, 40, 4, seed=0, chunk=5, progress=False)  # same seed and chunk
+    source = fresh_batches(WORLD, DATA, batch_size=12)
+    g = torch.Generator().manual_seed(0)
+    for _ in range(3):
+        (batch,) = list(source(g))
+        n = batch.num_graphs
+        pos = batch.pos.long().view(n, 4, 2)
+        # the labels are the Expert's on those scenes
+        from d2coplan.world import Scenes
+        from d2coplan.world.windows import windows_to_maps
+
+        maps = windows_to_maps(WORLD, batch.local_window.view(n, 4, 1, 23, 23), pos)[:, :, 0]
+        targets = maps.bool().any(1)  # the union of the windows holds every footprint's targets
+        labels = Expert(WORLD)(Scenes(targets=targets, robots=pos, batch_size=[n]))
+        assert torch.equal(labels.view(-1), batch.y)
+        robots = cached.robots.long()
+        same = (pos[:, None] == robots[None]).flatten(2).all(2)  # [fresh, cached]
+        assert not same.any()
