@@ -21,7 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .encoder import CropMapEncoder
+from .encoder import CropMapEncoder, node_windows
 
 #: Unit (row, col) direction of each action (0 stay, 1 up, 2 down, 3 left, 4 right), as in world.
 _DIRS = ((0, 0), (-1, 0), (1, 0), (0, -1), (0, 1))
@@ -30,19 +30,10 @@ _DIRS = ((0, 0), (-1, 0), (1, 0), (0, -1), (0, 1))
 def egocentric_crops(x: torch.Tensor, pos: torch.Tensor, half: int) -> torch.Tensor:
     """Windows ``[n, C, 2h+1, 2h+1]`` of maps ``x [n, C, G, G]`` centred on cells ``pos [n, 2]``.
 
-    Cells outside the grid read as zero. One gather with clamped indices and a mask (no padded copy
-    of the maps).
+    Cells outside the grid read as zero: the crop encoder's own crop
+    (:func:`~d2coplan.nn.encoder.node_windows`), so the two encoders read the same window.
     """
-    n, c, g_r, g_c = x.shape
-    cell = pos.round().long()
-    ar = torch.arange(-half, half + 1, device=x.device)
-    rows, cols = cell[:, 0:1] + ar, cell[:, 1:2] + ar  # [n, S]
-    ok = ((rows >= 0) & (rows < g_r))[:, :, None] & ((cols >= 0) & (cols < g_c))[:, None, :]
-    idx = rows.clamp(0, g_r - 1)[:, :, None] * g_c + cols.clamp(0, g_c - 1)[:, None, :]
-    side = 2 * half + 1
-    flat = x.reshape(n, c, g_r * g_c)
-    out = flat.gather(2, idx.reshape(n, 1, side * side).expand(n, c, side * side))
-    return (out * ok.reshape(n, 1, side * side).to(out.dtype)).view(n, c, side, side)
+    return node_windows(x, pos, half)
 
 
 def as_windows(
