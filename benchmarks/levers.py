@@ -30,7 +30,7 @@ from d2coplan.nn.counts import CountEncoder, PairOverlaps
 from d2coplan.nn.greedy_conv import GreedyConv
 from d2coplan.nn.offset_conv import OffsetConv
 from d2coplan.nn.perf import keep_freed_memory
-from d2coplan.training import TrainConfig, cross_entropy_loss, fit
+from d2coplan.training import TrainConfig, fit, planner_loss
 from d2coplan.world import WorldConfig
 
 CACHE = Path(__file__).resolve().parents[1] / ".cache" / "d2coplan"
@@ -98,6 +98,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--train-scenes", type=int, default=0, help="0: the default train split")
     p.add_argument("--fresh", action="store_true", help="new scenes every epoch")
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--loss", default="cross_entropy", choices=["cross_entropy", "regret"])
+    p.add_argument("--ce-weight", type=float, default=0.2, help="--loss regret: CE weight")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--eval-trials", type=int, default=0, help="0: the whole test split")
     p.add_argument("--out", default="benchmarks/results/levers.jsonl")
@@ -115,6 +117,9 @@ def main() -> None:
     ds, _, _ = load_or_generate(
         world, 8000, 20, seed=0, cache_dir=CACHE, chunk=2000, progress=False
     )
+    regret = args.loss == "regret"
+    if regret:  # the Expert's per-action gains, for the loss and its validation value
+        ds = ds.with_gains()
     train_idx, val_idx, test_idx = (ds.split(s) for s in ("train", "val", "test"))
     n_train = args.train_scenes or len(train_idx)
     pools: list = []
@@ -122,7 +127,7 @@ def main() -> None:
         n_pools = args.epochs if args.fresh else 1
         for e in range(n_pools):  # the fresh_data stream never meets the test data
             pools.append(generate(world, n_train, 20, seed=0, chunk=2000, progress=False,
-                                  purpose="fresh_data", first_chunk=e * 64))  # fmt: skip
+                                  purpose="fresh_data", first_chunk=e * 64, gains=regret))  # fmt: skip
     t_data = time.perf_counter() - t0
 
     torch.manual_seed(args.seed)
@@ -144,10 +149,12 @@ def main() -> None:
         weight_decay=args.weight_decay,
         logger="none",
         progress=False,
+        loss=args.loss,
+        ce_weight=args.ce_weight,
     )
     result = fit(
         model,
-        cross_entropy_loss(model),
+        planner_loss(model, opts),
         train_batches,
         lambda: ds.batches(val_idx, 64),
         opts,

@@ -60,7 +60,7 @@ def test_single_process_run_is_the_plain_fit_bit_for_bit(tmp_path, monkeypatch, 
 
     from d2coplan.hydra_config import load
     from d2coplan.pipeline import build_model, load_dataset, train_planner, world_of
-    from d2coplan.training import cross_entropy_loss, fit
+    from d2coplan.training import fit, planner_loss
 
     for key in ("RANK", "WORLD_SIZE"):
         monkeypatch.delenv(key, raising=False)
@@ -74,13 +74,15 @@ def test_single_process_run_is_the_plain_fit_bit_for_bit(tmp_path, monkeypatch, 
 
     # the recipe as it was before data parallelism: whole train split, model seeded by `seed`
     ds, _, _ = load_dataset(run.data, world, progress=False)
+    if run.train.loss == "regret":  # the default loss reads the Expert's per-action gains
+        ds = ds.with_gains()
     tr, va = ds.split("train"), ds.split("val")
     torch.manual_seed(run.seed)
     model = build_model(run.planner, world)
     bs = run.train.batch_size
     ref = fit(
         model,
-        cross_entropy_loss(model),
+        planner_loss(model, run.train),
         lambda g: ds.batches(tr, bs, shuffle=True, generator=g),
         lambda: ds.batches(va, bs),
         run.train,

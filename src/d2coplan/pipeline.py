@@ -21,7 +21,7 @@ from .evaluation import paired_bootstrap, score_test
 from .io import atomic_write_json
 from .nn import D2CoPlan, save_checkpoint
 from .paths import resolve_path
-from .training import TrainConfig, cross_entropy_loss, fit
+from .training import TrainConfig, fit, planner_loss
 from .world import WorldConfig
 
 PLANNER_FILE = "planner.pt"
@@ -101,11 +101,12 @@ FRESH_EPOCHS = 1 << 16
 """Distinct epochs of fresh scenes before their seed stream repeats (2**16 x chunks per epoch)."""
 
 
-def fresh_batches(world: WorldConfig, data: Any, batch_size: int):
+def fresh_batches(world: WorldConfig, data: Any, batch_size: int, gains: bool = False):
     """``train_batches(generator)`` that labels ``data.fresh_per_epoch`` new scenes every epoch.
 
     The scenes come from the ``fresh_data`` seed stream (never the cached val/test scenes), at a
     block drawn from the shuffle generator, so a resumed run redraws exactly the same epochs.
+    ``gains``: the batches also carry the Expert's per-action gains (``train.loss=regret``).
     """
     from .data import generate
 
@@ -115,7 +116,8 @@ def fresh_batches(world: WorldConfig, data: Any, batch_size: int):
     def batches(g: torch.Generator):
         block = int(torch.randint(0, FRESH_EPOCHS, (1,), generator=g))
         ds = generate(world, n, int(data.n_robots), seed=int(data.seed), chunk=chunk,
-                      progress=False, purpose="fresh_data", first_chunk=block * per_epoch)  # fmt: skip
+                      progress=False, purpose="fresh_data", first_chunk=block * per_epoch,
+                      gains=gains)  # fmt: skip
         return ds.batches(torch.arange(n), batch_size, shuffle=True, generator=g)
 
     return batches
@@ -176,6 +178,9 @@ def _train_planner(
     if train.val_scenes is not None:
         val_idx = val_idx[: train.val_scenes]
     rank_idx = distributed.shard(train_idx, dist)  # all of train_idx with one rank
+    regret = train.loss == "regret"
+    if regret:  # the Expert's per-action gains, for the loss and its validation value
+        dataset = dataset.with_gains()
     torch.manual_seed(int(seed))
     model = build_model(planner, world).to(dev)
     net = distributed.wrap(model, dist, dev)  # DDP averages the gradients over the ranks
@@ -184,12 +189,12 @@ def _train_planner(
         print(distributed.describe(dist, bs), flush=True)
     data_key = {k: v for k, v in _spec(data).items() if k != "cache_dir"}
     if getattr(data, "fresh_per_epoch", None):  # new labelled scenes each epoch (per rank)
-        train_source = fresh_batches(world, data, bs)
+        train_source = fresh_batches(world, data, bs, gains=regret)
     else:
         train_source = lambda g: dataset.batches(rank_idx, bs, shuffle=True, generator=g)  # noqa: E731
     result = fit(
         model,
-        cross_entropy_loss(net),
+        planner_loss(net, train),
         train_source,
         lambda: dataset.batches(val_idx, bs),
         train,

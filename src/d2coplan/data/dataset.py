@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -11,7 +12,7 @@ import numpy as np
 import torch
 from torch_geometric.data import Batch
 
-from ..world import Scenes, WorldConfig, sample_scenes
+from ..world import N_ACTIONS, Scenes, WorldConfig, sample_scenes
 from .batch import scenes_to_batch
 from .cache import check_sizes, digest_key, generate_chunks, load_or_build
 
@@ -93,6 +94,7 @@ class SceneDataset(LabelledSplits):
     robots: torch.Tensor
     labels: torch.Tensor
     seed: int = 0
+    gains: torch.Tensor | None = None  # float16 [S, N, A]: the Expert's gains (regret loss)
 
     def scenes(self, index: torch.Tensor | slice | None = None) -> Scenes:
         """Materialise scenes ``index`` (all by default) as a :class:`Scenes` batch."""
@@ -102,8 +104,33 @@ class SceneDataset(LabelledSplits):
         return Scenes(targets=targets, robots=robots, batch_size=[robots.shape[0]])
 
     def batch(self, index: torch.Tensor) -> Batch:
-        """x = local maps ``[n, 1, G, G]``, y = Expert actions, plus the graph (see scenes_to_batch)."""
-        return scenes_to_batch(self.config, self.scenes(index), self.actions(index))
+        """x = local maps ``[n, 1, G, G]``, y = Expert actions, plus the graph (see scenes_to_batch);
+        with :attr:`gains`, also ``gain [n, A]``: the Expert's gain of every action per robot."""
+        b = scenes_to_batch(self.config, self.scenes(index), self.actions(index))
+        if self.gains is not None:
+            b.gain = self.gains[index].float().reshape(-1, self.gains.shape[-1])
+        return b
+
+    def with_gains(self, chunk: int = 2000) -> SceneDataset:
+        """This dataset with the Expert's per-action gains (:meth:`Expert.with_gains`), which must
+        reproduce its labels (an Expert-labelled dataset); ``chunk`` scenes per Expert call."""
+        from ..planners import Expert
+
+        if self.gains is not None:
+            return self
+        expert, parts = Expert(self.config, engine="sequential"), []
+        for i in range(0, len(self), chunk):
+            idx = torch.arange(i, min(i + chunk, len(self)))
+            acts, g = expert.with_gains(self.scenes(idx))
+            if not torch.equal(acts, self.actions(idx)):
+                raise ValueError(
+                    "the dataset's labels are not the Expert's: gains (train.loss=regret) need "
+                    "an Expert-labelled dataset"
+                )
+            parts.append(g.to(torch.float16))
+        empty = torch.zeros(0, self.n_robots, N_ACTIONS, dtype=torch.float16)
+        gains = torch.cat(parts) if parts else empty
+        return dataclasses.replace(self, gains=gains)
 
 
 def cache_key(config: WorldConfig, n_scenes: int, n_robots: int, seed: int, chunk: int) -> str:
@@ -131,6 +158,7 @@ def generate(
     parts_dir: str | os.PathLike | None = None,
     purpose: str = "static_data",
     first_chunk: int = 0,
+    gains: bool = False,
 ) -> SceneDataset:
     """Sample scenes and label them with the Expert, ``chunk`` scenes at a time (chunk ``c`` seeded
     by ``(seed, c)``, on ``workers`` threads; see :func:`~d2coplan.data.cache.generate_chunks`).
@@ -138,17 +166,24 @@ def generate(
     ``parts_dir`` keeps finished chunks (keyed by :func:`cache_key`), so an interrupted call
     resumes from them; it is only for the Expert's labels. ``purpose`` and ``first_chunk`` pick
     the seed stream (:mod:`d2coplan.seeds`): e.g. ``fresh_data`` for new training scenes per epoch.
+    ``gains=True`` also keeps the Expert's per-action gains (:attr:`SceneDataset.gains`).
     """
     from ..planners import Expert
 
     if parts_dir is not None and labeler is not None:
         raise ValueError("parts_dir keeps Expert-labelled chunks; it cannot be used with a labeler")
+    if gains and (labeler is not None or parts_dir is not None):
+        raise ValueError("gains=True labels with the Expert in memory: no labeler, no parts_dir")
     labeler = labeler or Expert(config)
 
-    def make(m: int, g: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def make(m: int, g: torch.Generator) -> tuple[torch.Tensor, ...]:
         scenes = sample_scenes(config, m, n_robots, g)
-        labels = labeler(scenes)
-        return pack_targets(scenes.targets), scenes.robots.to(torch.int16), labels.to(torch.int8)
+        if gains:
+            labels, gain = Expert(config, engine="sequential").with_gains(scenes)
+        else:
+            labels, gain = labeler(scenes), None
+        out = (pack_targets(scenes.targets), scenes.robots.to(torch.int16), labels.to(torch.int8))
+        return out if gain is None else (*out, gain.to(torch.float16))
 
     parts = generate_chunks(
         n_scenes,
@@ -164,12 +199,14 @@ def generate(
         first_chunk=first_chunk,
     )
     if parts:
-        t, r, y = parts
+        t, r, y = parts[:3]
+        gain = parts[3] if gains else None
     else:
         t = torch.zeros(0, (config.grid**2 + 7) // 8, dtype=torch.uint8)
         r = torch.zeros(0, n_robots, 2, dtype=torch.int16)
         y = torch.zeros(0, n_robots, dtype=torch.int8)
-    return SceneDataset(config, t, r, y, seed)
+        gain = torch.zeros(0, n_robots, N_ACTIONS, dtype=torch.float16) if gains else None
+    return SceneDataset(config, t, r, y, seed, gain)
 
 
 def load_or_generate(

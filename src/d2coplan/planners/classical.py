@@ -53,6 +53,21 @@ class Expert:
         empty = torch.zeros(0, scenes.n_robots, dtype=torch.long, device=scenes.robots.device)
         return torch.cat(out) if out else empty
 
+    def with_gains(self, scenes: Scenes) -> tuple[torch.Tensor, torch.Tensor]:
+        """Actions long ``[B, N]`` and each robot's marginal gain of every action when the greedy
+        assigns it, float ``[B, N, A]`` (the sequential engine: the same actions as ``__call__``)."""
+        check_scenes(self.config, scenes)
+        b, n = scenes.batch_size[0], scenes.n_robots
+        fp = footprints(self.config, scenes)
+        gains = torch.zeros(b, n, N_ACTIONS, device=scenes.robots.device)
+        acts = torch.zeros(b, n, dtype=torch.long, device=scenes.robots.device)
+        for i in range(0, b, self.chunk):
+            sl = slice(i, i + self.chunk)
+            part = gains[sl]
+            acts[sl] = greedy_assign(scenes.targets[sl], fp[sl], gains=part)
+            gains[sl] = part
+        return acts, gains
+
     def __repr__(self) -> str:
         return "Expert()"
 

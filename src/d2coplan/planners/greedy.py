@@ -74,6 +74,7 @@ def greedy_assign(
     active: torch.Tensor | None = None,
     ego: torch.Tensor | None = None,
     values: torch.Tensor | None = None,
+    gains: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Greedy max-coverage assignment of one box per active robot, batched over P problems.
 
@@ -84,6 +85,8 @@ def greedy_assign(
         ego: long ``[P]``: stop a problem as soon as this robot is assigned (DG); default none.
         values: float ``[P, N, A]`` targets inside each box, when already known (DG shares one
             table per scene across its sub-problems); computed from ``targets`` otherwise.
+        gains: float ``[P, N, A]`` zeros, filled in place (when given) with each robot's marginal
+            gain of every action at the moment it is assigned (robots never assigned keep 0).
 
     Returns:
         long ``[P, N]``: each robot's action. Picks the (robot, action) with the most uncovered
@@ -126,6 +129,8 @@ def greedy_assign(
         li = torch.arange(m, device=dev)
         todo = ~finished
         actions[live[todo], robot[todo]] = torch.where(zero, 0, action)[todo]
+        if gains is not None:
+            gains[live[todo], robot[todo]] = values[li, robot][todo].clamp_min(0).to(gains.dtype)
         values[li, robot] = -1
         remaining = remaining - 1
         done = zero | (remaining <= 0)

@@ -47,21 +47,29 @@ def coverage_ref(config: WorldConfig, targets: np.ndarray, robots: np.ndarray, a
 
 
 def greedy_ref(
-    config: WorldConfig, targets: np.ndarray, robots: np.ndarray, members: list[int]
+    config: WorldConfig,
+    targets: np.ndarray,
+    robots: np.ndarray,
+    members: list[int],
+    gains: dict[int, list[int]] | None = None,
 ) -> dict[int, int]:
-    """Greedy over ``members`` of one scene, re-counting every candidate each round."""
+    """Greedy over ``members`` of one scene, re-counting every candidate each round (``gains``,
+    when given, gets each robot's uncovered count of every action at its turn)."""
     uncovered = targets.astype(np.int64)  # targets per cell not yet covered
     todo, out = list(members), {}
     while todo:
-        best = None
+        best, rows = None, {}
         for i in sorted(todo):
             for a in range(N_ACTIONS):
                 m = box_cells(footprint_box(config, *robots[i].tolist(), a), config.grid)
                 v = int(uncovered[m].sum())
+                rows.setdefault(i, []).append(v)
                 if best is None or v > best[0]:
                     best = (v, i, a)
         _, i, a = best
         out[i] = a
+        if gains is not None:
+            gains[i] = rows[i]
         uncovered[box_cells(footprint_box(config, *robots[i].tolist(), a), config.grid)] = 0
         todo.remove(i)
     return out
@@ -74,6 +82,16 @@ def expert_ref(config: WorldConfig, scenes: Scenes) -> torch.Tensor:
         picks = greedy_ref(config, t, r, list(range(len(r))))
         out.append([picks[i] for i in range(len(r))])
     return torch.tensor(out, dtype=torch.long).view(scenes.batch_size[0], scenes.n_robots)
+
+
+def expert_gains_ref(config: WorldConfig, scenes: Scenes) -> torch.Tensor:
+    """Loop Expert's gain of every action of each robot at its turn: float ``[B, N, A]``."""
+    out = []
+    for t, r in zip(scenes.targets.numpy(), scenes.robots.numpy(), strict=True):
+        gains: dict[int, list[int]] = {}
+        greedy_ref(config, t, r, list(range(len(r))), gains)
+        out.append([gains[i] for i in range(len(r))])
+    return torch.tensor(out, dtype=torch.float32).view(scenes.batch_size[0], scenes.n_robots, -1)
 
 
 def neighbours_ref(config: WorldConfig, robots: np.ndarray) -> list[list[int]]:

@@ -107,6 +107,11 @@ def fit_stage(
     ctx: RegimeContext, stage: str, model: nn.Module, loss_fn, opts: TrainConfig, **kw: Any
 ):
     """Train ``model`` on stage ``stage`` of the regime (into ``output_dir/stage``); records timings."""
+    if opts.loss != "cross_entropy":
+        raise ValueError(
+            f"regime.{stage}.loss={opts.loss!r}: regime stages train with their own losses; "
+            "allowed: cross_entropy (train.loss=regret is for the static planner only)"
+        )
     train_idx = ctx.split("train", opts.train_scenes)
     val_idx = ctx.split("val", opts.val_scenes)
     bs = int(opts.batch_size)

@@ -1,17 +1,8 @@
 """Training: one :class:`TrainConfig` schedule and the :class:`Trainer` every run uses (``fit``)."""
 
-from .config import LOGGERS, TrainConfig
-from .loop import (
-    BEST,
-    LAST,
-    LOG_DIR,
-    FitResult,
-    LossFn,
-    Trainer,
-    cross_entropy_loss,
-    fit,
-    make_logger,
-)
+from .config import LOGGERS, LOSSES, TrainConfig
+from .loop import BEST, LAST, LOG_DIR, FitResult, Trainer, fit, make_logger
+from .losses import LossFn, cross_entropy_loss, expected_regret, planner_loss, regret_loss
 
 TrainOptions = TrainConfig
 """Former name of :class:`TrainConfig` (the seed is now an argument of :func:`fit`)."""
@@ -20,6 +11,7 @@ __all__ = [
     "BEST",
     "LAST",
     "LOGGERS",
+    "LOSSES",
     "LOG_DIR",
     "FitResult",
     "LossFn",
@@ -27,6 +19,9 @@ __all__ = [
     "TrainOptions",
     "Trainer",
     "cross_entropy_loss",
+    "expected_regret",
     "fit",
     "make_logger",
+    "planner_loss",
+    "regret_loss",
 ]

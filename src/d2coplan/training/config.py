@@ -6,6 +6,8 @@ import math
 from dataclasses import dataclass
 
 LOGGERS = ("csv", "tensorboard", "wandb", "none")
+LOSSES = ("cross_entropy", "regret")
+"""Imitation losses of the static planner (:func:`~d2coplan.training.planner_loss`)."""
 
 
 def _count(name: str, value: object, low: int, optional: bool = False) -> None:
@@ -50,6 +52,8 @@ class TrainConfig:
     threads: int | None = None  # torch intra-op threads (None: torch's default)
     train_scenes: int | None = None  # use only the first k training scenes (None: all)
     val_scenes: int | None = None  # use only the first k validation scenes (None: all)
+    loss: str = "cross_entropy"  # static planner: cross_entropy (paper) | regret (LOSSES)
+    ce_weight: float = 0.2  # loss=regret: weight of the cross-entropy beside the expected regret
 
     def __post_init__(self) -> None:
         _count("epochs", self.epochs, 0)
@@ -66,3 +70,8 @@ class TrainConfig:
         _count("threads", self.threads, 1, optional=True)
         _count("train_scenes", self.train_scenes, 1, optional=True)
         _count("val_scenes", self.val_scenes, 1, optional=True)
+        if self.loss not in LOSSES:
+            raise ValueError(f"train.loss={self.loss!r} is unknown; allowed: {list(LOSSES)}")
+        w = _real("ce_weight", self.ce_weight, 0.0, strict=False)
+        if w > 1:
+            raise ValueError(f"train.ce_weight={self.ce_weight} is out of range; allowed: [0, 1]")

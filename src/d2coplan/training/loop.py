@@ -36,12 +36,11 @@ from ..nn.checkpoint import read_checkpoint, write_checkpoint
 from ..progress import progress
 from .config import TrainConfig
 from .loggers import LOG_DIR, make_logger
+from .losses import LossFn, cross_entropy_loss, logits_cross_entropy  # noqa: F401 - former home
 from .resume import check_resumable, stretched_schedule
 
 log = logging.getLogger(__name__)
 
-LossFn = Callable[[Any], tuple[torch.Tensor, int, int]]
-"""``loss_fn(batch) -> (mean loss, n_correct, n_total)`` over the ``n_total`` labels of a batch."""
 
 BEST, LAST = "best.pt", "last.pt"
 
@@ -330,18 +329,3 @@ def fit(
 ) -> FitResult:
     """Train ``model`` with :class:`Trainer` (see there for the arguments) and return the result."""
     return Trainer(model, loss_fn, train_batches, val_batches, options, out_dir, **kwargs).fit()
-
-
-def logits_cross_entropy(logits: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, int, int]:
-    """``(mean cross-entropy, n_correct, n_total)`` of logits ``[n, A]`` against labels ``y [n]``."""
-    loss = nn.functional.cross_entropy(logits, y)
-    return loss, int((logits.argmax(-1) == y).sum()), int(y.numel())
-
-
-def cross_entropy_loss(model: nn.Module) -> LossFn:
-    """``loss_fn`` for a planner: cross-entropy of ``model(batch)`` logits ``[n, A]`` vs ``batch.y``."""
-
-    def loss_fn(batch: Any) -> tuple[torch.Tensor, int, int]:
-        return logits_cross_entropy(model(batch), batch.y)
-
-    return loss_fn

@@ -14,3 +14,5 @@ progress: true  # tqdm bar with loss and accuracy
 eval_trials: null  # test scenes scored for coverage after training (null = the whole test split)
 eval_batch_size: 256  # scenes per planner call while scoring coverage
 threads: null  # torch intra-op threads (null = torch's default)
+loss: cross_entropy  # the paper: cross-entropy against the Expert's actions (| regret)
+ce_weight: 0.2  # loss=regret only: weight of the cross-entropy beside the expected regret
