@@ -68,6 +68,8 @@ def test_reuse_key_covers_what_determines_the_model() -> None:
         "world.density=0.25",
         "world.grid=60",
         "planner.gnn.features=[64,32]",
+        "train.loss=cross_entropy",
+        "train.ce_weight=0.5",
         "seed=1",
     ):
         assert planner_key(_cfg(o)) != base, o
@@ -151,15 +153,25 @@ def test_report_has_every_section_and_a_second_run_trains_nothing(tmp_path: Path
     assert "93.95" in text and "91.40" in text  # paper values next to ours
     assert torch_version() in text
     first = set(result["trained_now"])
-    assert len(first) == 4  # three planners (10, 20, 30 robots) + the DMP regimes
+    assert len(first) == 5  # three planners (10, 20, 30 robots), the compared one + the DMP regimes
     ckpts = sorted(p.name for p in (cache / "planners").iterdir())
-    assert len(ckpts) == 3
+    assert len(ckpts) == 4
+    # report.compare (tiny: "wider", in scaling and Table II only) sits beside the first planner
+    sections = result["sections"]
+    assert set(sections["scaling"]["numbers"]["models"]) == {"D2CoPlan", "wider"}
+    assert set(sections["table2"]["numbers"]["models"]) == {"D2CoPlan", "wider"}
+    assert set(sections["table1"]["numbers"]["models"]) == {"D2CoPlan"}
+    assert "| wider % | wider - DG |" in text and "**wider**" in text
+    for label, ivs in sections["scaling"]["numbers"]["minus_dg_points"].items():
+        assert set(ivs) == {"4", "8"}, label
+        assert all(iv["low"] <= iv["mean"] <= iv["high"] for iv in ivs.values()), label
+    assert "minus DG, points of the Expert's coverage" in text
 
     text2, result2, stdout2 = _report(tmp_path / "run2", cache)
     assert result2["trained_now"] == []
     assert {r["key"] for r in result2["reuse"]} == first
-    assert "Trained now: 0; reused: 4." in text2
-    assert "trained 0 model(s), reused 4" in stdout2
+    assert "Trained now: 0; reused: 5." in text2
+    assert "trained 0 model(s), reused 5" in stdout2
     assert sorted(p.name for p in (cache / "planners").iterdir()) == ckpts
 
 

@@ -235,6 +235,7 @@ def run(config: Config, output_dir: str | Path) -> dict[str, Any]:
     print(table, flush=True)
     return {
         "rows": rows,
+        "coverage": cov,  # planner -> team size -> per-scene coverage (same scenes per size)
         "files": {k: str(v) for k, v in files.items()},
         "checkpoint": None if checkpoint is None else str(checkpoint),
     }

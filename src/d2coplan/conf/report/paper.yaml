@@ -11,7 +11,7 @@ device: auto  # cuda when available
 world: {}  # the paper's world (conf/world/paper.yaml)
 planner: {encoder: {_target_: d2coplan.nn.FullMapEncoder, sparse_first_conv: true}, gnn: {features: [512, 128], layer: {_target_: d2coplan.nn.GraphFilter}, edges: null}}  # pinned to the paper's D2CoPlan (full encoder, GNN [512, 128])
 data: {n_scenes: 40000, chunk: 2000, fresh_per_epoch: null}  # training scenes per planner (60/20/20 split)
-train: {epochs: 1500, batch_size: 64, progress: false, logger: csv, eval_trials: 1000}  # paper schedule
+train: {epochs: 1500, batch_size: 64, progress: false, logger: csv, eval_trials: 1000, loss: cross_entropy}  # paper schedule and loss
 train_n_robots: 20  # the planner of scaling, Table II and the DMP regimes (paper: 20)
 scaling: {planners: [expert, dg, random, d2coplan, expert_loop], n_robots: [4, 6, 8, 10, 20, 30, 40, 50], trials: 1000, timing_trials: 100, batch_size: 100}  # paper: 1000 trials
 generalization: {trials: 1000, batch_size: 100}  # Tables I/II: 1000 Monte Carlo trials per cell
@@ -26,3 +26,4 @@ dmp:  # Fig. 6/7; the paper trains the DMP 2000 epochs on 5 scenes of 20 robots
       frozen: {action_train: {epochs: 2000, train_scenes: 5}}  # paper: 2000 epochs, 5 scenes
       joint: {action_train: {epochs: 200}}  # not stated in the paper: planner + DMP from scratch
 parts: [scaling, table1, table2, dmp]  # which parts run
+label: paper network  # the planner above (add a compare: block for a second one beside it)

@@ -27,3 +27,8 @@ dmp:  # Fig. 6/7 (d2coplan.experiments.dmp); evaluate is merged onto experiment/
       joint: {action_train: {epochs: 1, batch_size: 6}, eval_batch_size: 6}
       frozen: {action_train: {epochs: 1, batch_size: 6, train_scenes: null, val_scenes: null}, eval_batch_size: 6}
 parts: [scaling, table1, table2, dmp]  # which parts run
+label: D2CoPlan  # the planner above
+compare:  # a second planner on the same scenes (only the parts listed)
+  label: wider
+  planner: {gnn: {features: [24, 8]}}
+  parts: [scaling, table2]

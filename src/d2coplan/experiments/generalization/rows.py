@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 
+from ...evaluation import paired_bootstrap
 from ...io import atomic_write_text
 from ...pipeline import world_of
 from ...seeds import stream_generator
@@ -113,6 +114,8 @@ def evaluate_cell(
     }
     for b in opts.baselines:
         cell[f"{b}_ratio"] = float((c[b] / expert).mean())
+        # D2CoPlan minus the baseline, in points of the Expert's coverage, paired over the scenes
+        cell[f"minus_{b}"] = paired_bootstrap(100 * c["d2coplan"] / expert, 100 * c[b] / expert)
     return cell
 
 

@@ -58,7 +58,7 @@ def _columns(rows: list[dict[str, Any]]) -> list[float]:
     return sorted(cols)
 
 
-def _cell(row: dict[str, Any], test: float, key: str = "ratio") -> float | None:
+def _cell(row: dict[str, Any], test: float, key: str = "ratio") -> Any:
     for c in row["cells"]:
         if float(c["test"]) == float(test):
             return c.get(key)
@@ -119,6 +119,25 @@ def baseline_table(rows: list[dict[str, Any]], baseline: str = "dg") -> str:
         + " | ".join("-" if v is None else f"{100 * v:.2f}" for v in vals)
         + " |"
     )
+    return "\n".join(lines)
+
+
+def interval_table(rows: list[dict[str, Any]], baseline: str = "dg") -> str:
+    """D2CoPlan minus ``baseline`` per cell, in points of the Expert's, with its paired 95 % interval."""
+    key = f"minus_{baseline}"
+    if not rows or not any(key in c for r in rows for c in r["cells"]):
+        return ""
+    axis = rows[0]["axis"]
+    cols = _columns(rows)
+    lines = ["| train \\ test | " + " | ".join(_fmt(axis, c) for c in cols) + " |"]
+    lines.append("|---" * (len(cols) + 1) + "|")
+    for r in rows:
+        cells = []
+        for t in cols:
+            iv = _cell(r, t, key)
+            cells.append("-" if iv is None else
+                         f"{iv['mean']:+.2f} [{iv['low']:+.2f}, {iv['high']:+.2f}]")  # fmt: skip
+        lines.append(f"| {_fmt(axis, r['train'])} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -194,6 +213,12 @@ def write_table(
     )
     if dg:
         body += f"\nDG on the same test scenes (not trained):\n\n{dg}\n"
+    vs_dg = interval_table(rows, "dg")
+    if vs_dg:
+        body += (
+            "\nD2CoPlan minus DG, points of the Expert's coverage, paired bootstrap 95 % interval "
+            f"over the same scenes:\n\n{vs_dg}\n"
+        )
     files = {
         "markdown": output_dir / "table.md",
         "csv": output_dir / "table.csv",
@@ -211,7 +236,7 @@ def write_table(
     }
     atomic_write_text(json.dumps(summary, indent=2, default=str) + "\n", files["json"])
     files["png"] = heatmap(rows, output_dir / "table.png", title)
-    return {"markdown": md, "dg_markdown": dg, "files": {k: str(v) for k, v in files.items()},
+    return {"markdown": md, "dg_markdown": dg, "vs_dg_markdown": vs_dg, "files": {k: str(v) for k, v in files.items()},
             **summary}  # fmt: skip
 
 

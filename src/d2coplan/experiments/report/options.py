@@ -21,6 +21,9 @@ if TYPE_CHECKING:
     from ..scaling import ScalingConfig
 
 PARTS = ("scaling", "table1", "table2", "dmp")
+COMPARE_KEYS = ("label", "planner", "data", "train", "parts")
+"""``report.compare``: the second planner's name, its planner / data / train dicts (applied on top
+of the scale's), and the parts it runs in (default: all the scale's parts), on the same scenes."""
 REPORT_FILE = "REPORT.md"
 FIGURES = "figures"
 
@@ -43,11 +46,23 @@ class ScaleOptions:
     table2: dict = field(default_factory=lambda: {"train": 0.15, "test": [0.05, 0.15, 0.25, 0.5]})
     dmp: dict = field(default_factory=lambda: {"enabled": True, "evaluate": {}})
     parts: list[str] = field(default_factory=lambda: list(PARTS))  # which parts run
+    label: str = "D2CoPlan"  # name of the planner the scale's planner/data/train dicts describe
+    compare: dict = field(default_factory=dict)  # a second planner beside it (COMPARE_KEYS)
 
     def __post_init__(self) -> None:
         bad = [p for p in self.parts if p not in PARTS]
         if bad:
             raise ValueError(f"report.parts has {bad}; allowed: {list(PARTS)}")
+        if self.compare:
+            extra = sorted(set(self.compare) - set(COMPARE_KEYS))
+            if extra or not str(self.compare.get("label", "")).strip():
+                raise ValueError(
+                    f"report.compare needs a label and only keys {list(COMPARE_KEYS)}; got "
+                    f"{sorted(self.compare)}"
+                )
+            bad = [p for p in self.compare.get("parts", PARTS) if p not in PARTS]
+            if bad:
+                raise ValueError(f"report.compare.parts has {bad}; allowed: {list(PARTS)}")
 
 
 @dataclass
@@ -73,6 +88,20 @@ def base_config(config: Config, scale: ScaleOptions) -> Config:
         train=patched(config.train, scale.train, "report.train"),
         device=config.device if scale.device is None else scale.device,
         evaluate=None,
+    )
+
+
+def compare_config(config: Config, scale: ScaleOptions) -> Config | None:
+    """The base config of ``report.compare`` (the scale's base with its dicts applied), or None."""
+    if not scale.compare:
+        return None
+    base = base_config(config, scale)
+    c = scale.compare
+    return dataclasses.replace(
+        base,
+        planner=patched(base.planner, c.get("planner") or {}, "report.compare.planner"),
+        data=patched(base.data, c.get("data") or {}, "report.compare.data"),
+        train=patched(base.train, c.get("train") or {}, "report.compare.train"),
     )
 
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import os
 import shutil
 import time
 import traceback
@@ -13,6 +12,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from ...evaluation import format_interval
 from ...hydra_config import patched
 from ...pipeline import world_of
 from .options import (
@@ -20,11 +20,11 @@ from .options import (
     ReportConfig,
     ScaleOptions,
     base_config,
+    compare_config,
     generalization_options,
     group_option,
-    scaling_options,
 )
-from .util import machine_info, strip_cache_dirs, yes_no
+from .util import strip_cache_dirs, yes_no
 
 if TYPE_CHECKING:
     from ...configs import Config
@@ -60,6 +60,7 @@ class Report:
         self.opts: ReportConfig = config.evaluate
         self.scale: ScaleOptions = config.report if config.report is not None else ScaleOptions()
         self.base = base_config(config, self.scale)
+        self.compare = compare_config(config, self.scale)
         self.fig_dir = output_dir / FIGURES
         self.fig_dir.mkdir(parents=True, exist_ok=True)
         self.reuses: list[Any] = []
@@ -69,11 +70,22 @@ class Report:
 
     # -- helpers ----------------------------------------------------------------------------
 
-    def planner(self, n_robots: int | None = None, density: float | None = None):
-        """Train or reuse the planner of the base config at ``n_robots`` / ``density``."""
+    def models(self, part: str | None = None) -> list[tuple[str, Config]]:
+        """``(label, base config)`` of every planner the part (any part: None) shows: the scale's,
+        then ``report.compare``'s."""
+        out = [(self.scale.label, self.base)]
+        c = self.scale.compare
+        if self.compare is not None and (part is None or part in c.get("parts", self.scale.parts)):
+            out.append((str(c["label"]), self.compare))
+        return out
+
+    def planner(
+        self, n_robots: int | None = None, density: float | None = None, base: Config | None = None
+    ):
+        """Train or reuse the planner of ``base`` (the scale's) at ``n_robots`` / ``density``."""
         from ...reuse import train_or_reuse
 
-        r = train_or_reuse(self.at(n_robots, density), cache_dir=self.opts.cache_dir)
+        r = train_or_reuse(self.at(n_robots, density, base), cache_dir=self.opts.cache_dir)
         log.info("%s", r.describe())
         self.reuses.append(r)
         return r
@@ -84,9 +96,11 @@ class Report:
         shutil.copyfile(src, dst)
         return f"{FIGURES}/{name}"
 
-    def at(self, n_robots: int | None = None, density: float | None = None) -> Config:
-        """The base config with the training team size and/or target density replaced."""
-        c = self.base
+    def at(
+        self, n_robots: int | None = None, density: float | None = None, base: Config | None = None
+    ) -> Config:
+        """``base`` (the scale's) with the training team size and/or target density replaced."""
+        c = self.base if base is None else base
         if n_robots is not None:
             c = dataclasses.replace(c, data=dataclasses.replace(c.data, n_robots=int(n_robots)))
         if density is not None:
@@ -99,106 +113,58 @@ class Report:
     # -- parts ------------------------------------------------------------------------------
 
     def scaling(self, sec: Section) -> None:
-        """Fig. 4/5: D2CoPlan vs Expert, DG and Random over team sizes."""
-        from .. import scaling
+        """Fig. 4/5: every planner of the report vs Expert, DG and Random over team sizes."""
+        from .scaling_part import run_scaling
 
-        r = self.planner(self.scale.train_n_robots)
-        sec.reuse.append(r.to_dict())
-        ev = scaling_options(self.scale)
-        res = scaling.run(
-            with_checkpoint(self.base, r.checkpoint, evaluate=ev), self.out / "scaling"
-        )
-        rows = res["rows"]
-        sec.numbers = {"rows": rows, "checkpoint": str(r.checkpoint)}
-        by = {(x["n_robots"], x["planner"]): x for x in rows}
-        ns = sorted({x["n_robots"] for x in rows})
-        lines = [
-            f"D2CoPlan trained on {self.scale.train_n_robots} robots; {ev.trials} test scenes per "
-            f"team size (paper: 1000), runtime = median over {ev.timing_trials} single decisions, "
-            "paper convention (Expert: one call over the team; DG: the slowest robot's greedy over "
-            "its neighbourhood; D2CoPlan: one batched forward pass over the team). Timings come "
-            f"from this machine (1-minute load average {machine_info()['load_avg_1m']} on "
-            f"{os.cpu_count()} cores when the part ended): on a shared CPU they are noisy.",
-            "",
-            "`Expert (loop)` is the straightforward loop Expert (the same actions as our batched "
-            "one), the kind of Expert the paper's speed-ups are measured against.",
-            "",
-            "| N | Expert covered | D2CoPlan % of Expert | DG % | Random % | Expert s | "
-            "Expert (loop) s | DG s | D2CoPlan s | Expert / D2CoPlan | Expert (loop) / D2CoPlan "
-            "| DG / D2CoPlan |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|",
-        ]
-
-        def pct(n: int, p: str) -> str:
-            return f"{100 * by[(n, p)]['ratio_vs_expert']:.2f}" if (n, p) in by else "-"
-
-        def sec_(n: int, p: str) -> str:
-            return f"{by[(n, p)]['paper_s']:.2e}" if (n, p) in by else "-"
-
-        def speed(n: int, a: str, b: str) -> str:
-            if (n, a) in by and (n, b) in by and by[(n, b)]["paper_s"] > 0:
-                return f"{by[(n, a)]['paper_s'] / by[(n, b)]['paper_s']:.2g}x"
-            return "-"
-
-        for n in ns:
-            cov = f"{by[(n, 'expert')]['covered_mean']:.1f}" if (n, "expert") in by else "-"
-            lines.append(
-                f"| {n} | {cov} | {pct(n, 'd2coplan')} | {pct(n, 'dg')} | {pct(n, 'random')} | "
-                f"{sec_(n, 'expert')} | {sec_(n, 'expert_loop')} | {sec_(n, 'dg')} | "
-                f"{sec_(n, 'd2coplan')} | {speed(n, 'expert', 'd2coplan')} | "
-                f"{speed(n, 'expert_loop', 'd2coplan')} | {speed(n, 'dg', 'd2coplan')} |"
-            )
-        ours = [100 * by[(n, "d2coplan")]["ratio_vs_expert"] for n in ns if (n, "d2coplan") in by]
-        nmax = max(ns)
-        summary = [
-            "",
-            "| claim | paper | ours |",
-            "|---|---|---|",
-            f"| D2CoPlan coverage, % of Expert, N = {ns[0]}...{nmax} | 92-96 % (N = 4...50) | "
-            + (f"{min(ours):.1f}-{max(ours):.1f} %" if ours else "-")
-            + " |",
-            f"| D2CoPlan speed-up over Expert at N = {nmax} | > 100x (N = 50) | "
-            f"{speed(nmax, 'expert', 'd2coplan')} over our batched Expert, "
-            f"{speed(nmax, 'expert_loop', 'd2coplan')} over the loop Expert |",
-            f"| D2CoPlan vs DG coverage | about equal | D2CoPlan {pct(nmax, 'd2coplan')} % vs DG "
-            f"{pct(nmax, 'dg')} % at N = {nmax} |",
-            f"| D2CoPlan speed-up over DG at N = {nmax} | ~2x (N = 50) | "
-            f"{speed(nmax, 'dg', 'd2coplan')} |",
-        ]
-        sec.body = "\n".join(lines + summary)
-        files = res["files"]
-        for key, name in (
-            ("fig4", "fig4_expert_scaling.png"),
-            ("fig5", "fig5_dg_scaling.png"),
-            ("runtime", "runtime_conventions.png"),
-        ):
-            if key in files:
-                sec.figures.append(self.figure(files[key], name))
+        run_scaling(self, sec)
 
     def _table(self, sec: Section, axis: str, train: list, test: list, key: str, title: str):
         from ..generalization import evaluate_row, write_table
 
         opts = self._gen_options(axis, test)
-        rows = []
-        for value in train:
-            c = self.at(n_robots=value) if axis == "n_robots" else self.at(density=value)
-            c = dataclasses.replace(c, evaluate=opts)
-            row = evaluate_row(c, self.out / key / f"train_{value}", opts)
-            rows.append(row)
-            sec.reuse.append(row["reuse"])
-            self.reuses.append(row["reuse"])
-        table = write_table(rows, self.out / key, title)
-        sec.numbers = {k: table[k] for k in ("axis", "train", "test", "ratio", "dg_ratio")}
+        sec.numbers = {"models": {}}
+        for i, (label, base) in enumerate(self.models(key)):
+            rows = []
+            for value in train:
+                c = self.at(value, None, base) if axis == "n_robots" else self.at(None, value, base)
+                c = dataclasses.replace(c, evaluate=opts)
+                sub = key if i == 0 else f"{key}_{i}"
+                row = evaluate_row(c, self.out / sub / f"train_{value}", opts)
+                rows.append(row)
+                sec.reuse.append(row["reuse"])
+                self.reuses.append(row["reuse"])
+            table = write_table(rows, self.out / (key if i == 0 else f"{key}_{i}"), title)
+            nums = {k: table[k] for k in ("axis", "train", "test", "ratio", "dg_ratio")}
+            if i == 0:
+                sec.numbers.update(nums)
+            sec.numbers["models"][label] = nums
+            sec.body += self._table_body(label, rows, table, opts, with_dg=i == 0)
+            png = f"{key}.png" if i == 0 else f"{key}_{i}.png"
+            sec.figures.append(self.figure(table["files"]["png"], png))
+
+    @staticmethod
+    def _table_body(label: str, rows: list, table: dict, opts: Any, with_dg: bool) -> str:
         scale = rows[0]["train_metrics"].get("scale") or {}
-        sec.body = (
-            f"Cell: mean over {opts.trials} test scenes (paper: 1000) of D2CoPlan coverage / "
-            "Expert coverage, in %; the paper's value in parentheses. Planners trained on "
-            f"{scale.get('n_scenes', '?')} scenes for {scale.get('epochs', '?')} epochs.\n\n"
-            f"{table['markdown']}\n"
+        fresh = scale.get("fresh_scenes_per_epoch")
+        data = (
+            f"{fresh} fresh scenes per epoch" if fresh else f"{scale.get('n_scenes', '?')} scenes"
         )
-        if table["dg_markdown"]:
-            sec.body += f"\nDG on the same test scenes, for reference:\n\n{table['dg_markdown']}\n"
-        sec.figures.append(self.figure(table["files"]["png"], f"{key}.png"))
+        cells = [v for r in table["ratio"] for v in r if v is not None]
+        low = f"{100 * min(cells):.2f} %" if cells else "-"
+        body = (
+            f"**{label}**: cell = mean over {opts.trials} test scenes (paper: 1000) of its coverage "
+            "/ Expert coverage, in %; the paper's value in parentheses. Planners trained on "
+            f"{data} for {scale.get('epochs', '?')} epochs; lowest cell {low} (target: every "
+            f"cell >= 93 %).\n\n{table['markdown']}\n"
+        )
+        if with_dg and table["dg_markdown"]:
+            body += f"\nDG on the same test scenes, for reference:\n\n{table['dg_markdown']}\n"
+        if table.get("vs_dg_markdown"):
+            body += (
+                f"\n{label} minus DG, points of the Expert's coverage, paired bootstrap 95 % "
+                f"interval over the same scenes:\n\n{table['vs_dg_markdown']}\n"
+            )
+        return body + "\n"
 
     def table1(self, sec: Section) -> None:
         """Table I: train x test team sizes."""
@@ -215,19 +181,25 @@ class Report:
 
     def dmp(self, sec: Section) -> None:
         """Fig. 6/7: Oracle + Expert, DMP + DG, DMP + D2CoPlan, and the three regimes."""
-        from ...reuse import cache_root, run_or_reuse
-        from .. import dmp as dmp_exp
-
         d = dict(self.scale.dmp)
         if not d.get("enabled", True):
             sec.body = "Not run at this scale (`report.dmp.enabled: false`)."
             return
-        planner = self.planner(self.scale.train_n_robots)
+        sec.numbers = {"models": {}}
+        for i, (label, base) in enumerate(self.models("dmp")):
+            self._dmp_model(sec, d, label, base, i)
+
+    def _dmp_model(self, sec: Section, d: dict, label: str, base: Config, i: int) -> None:
+        """The regimes of one planner of the report (its pre-trained planner is that planner)."""
+        from ...reuse import cache_root, run_or_reuse
+        from .. import dmp as dmp_exp
+
+        planner = self.planner(self.scale.train_n_robots, base=base)
         sec.reuse.append(planner.to_dict())
         ev = patched(group_option("evaluate", "dmp"), d.get("evaluate"), "report.dmp.evaluate")
         regime = group_option("regime", "frozen")
         c = with_checkpoint(
-            self.base,
+            base,
             planner.checkpoint,
             mapper=group_option("mapper", "dmp"),
             regime=regime,
@@ -254,7 +226,7 @@ class Report:
         self.reuses.append(r)
         sec.reuse.append(r.to_dict())
         res = r.metrics
-        out = self.out / "dmp"
+        out = self.out / ("dmp" if i == 0 else f"dmp_{i}")
         out.mkdir(parents=True, exist_ok=True)
         for p in r.folder.rglob("*"):
             if p.is_file() and p.suffix in (".md", ".json", ".png", ".csv"):
@@ -266,12 +238,16 @@ class Report:
         cov = {k: v.get("coverage_dmp_d2coplan") for k, v in regime_res.items()}
         order = sorted(cov, key=lambda k: -(cov[k] or 0))
         fig6 = res.get("fig6", {})
-        sec.numbers = {"fig6": fig6, "dmp_d2coplan_by_regime": cov}
+        nums = {"fig6": fig6, "dmp_d2coplan_by_regime": cov}
+        if i == 0:
+            sec.numbers.update(nums)
+        sec.numbers["models"][label] = nums
         data = ev.data or asdict(regime.data)
+        ci = res.get("dmp_d2coplan_minus_dmp_dg")
         lines = [
-            f"Moving targets; {data.get('n_scenes')} episodes of {data.get('n_robots')} robots "
-            f"(60/20/20 split); regimes {list(ev.regimes)}; the pre-trained planner of separate and "
-            f"frozen is the report's {self.scale.train_n_robots}-robot planner (key {planner.key}). "
+            f"**{label}**. Moving targets; {data.get('n_scenes')} episodes of "
+            f"{data.get('n_robots')} robots (60/20/20 split); regimes {list(ev.regimes)}; the pre-trained planner of separate and "
+            f"frozen is this {self.scale.train_n_robots}-robot planner (key {planner.key}). "
             "Paper: DMP trained 2000 epochs on 5 scenes of 20 robots.",
             "",
             table.strip(),
@@ -281,7 +257,9 @@ class Report:
             "| DMP + D2CoPlan (frozen) covers more than DMP + DG (95 % interval above 0) | yes | "
             + yes_no(res.get("dmp_d2coplan_beats_dmp_dg"))
             + (
-                f" ({fig6['dmp_d2coplan']:.1f} vs {fig6['dmp_dg']:.1f} targets)"
+                f" ({fig6['dmp_d2coplan']:.1f} vs {fig6['dmp_dg']:.1f} targets"
+                + (f", difference {format_interval(ci, 2)}" if ci else "")
+                + ")"
                 if "dmp_d2coplan" in fig6 and "dmp_dg" in fig6
                 else ""
             )
@@ -292,10 +270,11 @@ class Report:
             + ("ordering: " + " > ".join(order) if order else "-")
             + " |",
         ]
-        sec.body = "\n".join(lines)
+        sec.body += "\n".join(lines) + "\n\n"
         for name in ("fig6_prediction_planning.png", "fig7_regimes.png"):
             if (r.folder / name).is_file():
-                sec.figures.append(self.figure(r.folder / name, name))
+                fig = name if i == 0 else name.replace(".png", f"_{i}.png")
+                sec.figures.append(self.figure(r.folder / name, fig))
 
     # -- assembling -------------------------------------------------------------------------
 

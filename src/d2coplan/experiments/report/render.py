@@ -25,13 +25,27 @@ def _scale_table(rep: Report, sections: list[Section]) -> str:
     dmp_eval = dict(s.dmp.get("evaluate") or {})
     dmp_data = dmp_eval.get("data") or {}
     rows = [
-        ("world", f"grid {b.world.grid}, step {b.world.step}, sensing range "
-                  f"{b.world.sensing_range}, comm range {b.world.comm_range}", "grid 100, 20, 6, 20"),
-        ("training scenes per planner", f"{b.data.n_scenes} (60/20/20 split)", "40 000"),
-        ("epochs", f"{b.train.epochs}", "1 500"),
-        ("planner", f"encoder {str(b.planner.encoder._target_).rsplit('.', 1)[-1]} "
-                    f"{list(getattr(b.planner.encoder, 'channels', []))}, GNN "
-                    f"{list(b.planner.gnn.features)}", "full [4, 8, 16], GNN [512, 128]"),
+        (
+            "world",
+            f"grid {b.world.grid}, step {b.world.step}, sensing range "
+            f"{b.world.sensing_range}, comm range {b.world.comm_range}",
+            "grid 100, 20, 6, 20",
+        ),
+    ]
+    for label, m in rep.models():
+        fresh = getattr(m.data, "fresh_per_epoch", None)
+        data = f"{m.data.n_scenes} cached scenes (60/20/20 split)"
+        data += f", {fresh} fresh scenes per epoch" if fresh else ""
+        enc = m.planner.encoder
+        rows += [
+            (f"{label}: planner", f"encoder {str(enc._target_).rsplit('.', 1)[-1]}"
+             + (f" {list(enc.channels)}" if getattr(enc, "channels", None) else "")
+             + f", GNN {list(m.planner.gnn.features)} ({_layer(m)})",
+             "full [4, 8, 16], GNN [512, 128]"),
+            (f"{label}: training", f"{data}; {m.train.epochs} epochs of batch {m.train.batch_size}",
+             "40 000 scenes x 1 500 epochs"),
+        ]  # fmt: skip
+    rows += [
         ("scaling: team sizes x trials", f"{list(sc.n_robots)} x {sc.trials}", "4...50 x 1000"),
         ("Tables I/II: trials per cell", f"{g.trials}", "1000"),
         ("DMP episodes", f"{dmp_data.get('n_scenes', 'regime default')}", "5 training scenes"),
@@ -40,6 +54,13 @@ def _scale_table(rep: Report, sections: list[Section]) -> str:
     lines = ["| | this run | paper |", "|---|---|---|"]
     lines += [f"| {a} | {v} | {p} |" for a, v, p in rows]
     return "\n".join(lines)
+
+
+def _layer(config: Any) -> str:
+    """The graph layer's class name of a config's planner."""
+    layer = getattr(config.planner.gnn, "layer", None)
+    target = getattr(layer, "_target_", None) or "GraphFilter"
+    return str(target).rsplit(".", 1)[-1]
 
 
 def render(rep: Report, sections: list[Section], machine: dict[str, Any], wall_s: float) -> str:
