@@ -222,9 +222,7 @@ def test_regime_registry_equals_its_yaml_folder() -> None:
     assert {p.stem for p in (config_dir() / "regime").glob("*.yaml")} == set(REGIMES)
 
 
-@pytest.mark.slow
-def test_design_card_command_writes_metrics(tmp_path: Path) -> None:
-    run_dir = tmp_path / "run"
+def _design_card(tmp_path: Path, run_dir: Path, *extra: str) -> tuple[dict, str]:
     cmd = [
         sys.executable,
         "-m",
@@ -237,6 +235,10 @@ def test_design_card_command_writes_metrics(tmp_path: Path) -> None:
         "world.sensing_range=3",
         "world.comm_range=10.0",
         "planner.gnn.features=[16,8]",
+        "data.n_scenes=30",  # the static planner that pretrain_source=static trains (tiny)
+        "data.fresh_per_epoch=null",
+        "train.epochs=1",
+        "train.batch_size=8",
         "regime.data.n_scenes=10",
         f"regime.data.n_robots={N_ROBOTS}",
         "regime.pretrain.epochs=1",
@@ -247,17 +249,43 @@ def test_design_card_command_writes_metrics(tmp_path: Path) -> None:
         "train.logger=none",
         "train.progress=false",
         f"hydra.run.dir={run_dir}",
+        *extra,
     ]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    metrics = json.loads((run_dir / "metrics.json").read_text())
+    return json.loads((run_dir / "metrics.json").read_text()), proc.stdout
+
+
+@pytest.mark.slow
+def test_design_card_command_writes_metrics(tmp_path: Path) -> None:
+    metrics, stdout = _design_card(tmp_path, tmp_path / "run")
     assert metrics["regime"] == "frozen"
     assert {"coverage_dmp_d2coplan", "ratio_dmp_dg", "map_iou"} <= set(metrics)
     assert (tmp_path / "cache").is_dir()
     # the printed table carries the regime's headline numbers, not only the validation loss
-    assert "| DMP + D2CoPlan / Oracle + Expert |" in proc.stdout
-    assert "| map IoU (test) |" in proc.stdout
+    assert "| DMP + D2CoPlan / Oracle + Expert |" in stdout
+    assert "| map IoU (test) |" in stdout
+    # by default the frozen planner is the static run's planner, trained once into the cache
+    first = metrics["pretrained_planner"]
+    assert first["source"] == "static" and first["reused"] is False
+    assert "pretrain" not in metrics["stages"] and metrics["planner_pretrained_elsewhere"]
+    (key_dir,) = (tmp_path / "cache" / "planners").iterdir()
+    assert key_dir.name.startswith(first["key"]) or first["key"] in key_dir.name
+    again, _ = _design_card(tmp_path, tmp_path / "run2")
+    assert again["pretrained_planner"] == {**first, "reused": True}
+    assert again["coverage_dmp_d2coplan"] == metrics["coverage_dmp_d2coplan"]  # same planner
+    # pretrain_source=episodes: the regime pre-trains on its episodes (the previous behaviour)
+    own, _ = _design_card(tmp_path, tmp_path / "run3", "regime.pretrain_source=episodes")
+    assert own["pretrained_planner"] == {"source": "episodes"}
+    assert "pretrain" in own["stages"] and not own["planner_pretrained_elsewhere"]
+
+
+def test_bad_pretrain_source_is_refused_naming_the_value() -> None:
+    from d2coplan.regimes.frozen import FrozenConfig
+
+    with pytest.raises(ValueError, match=r"regime.pretrain_source='cache' is unknown; allowed"):
+        FrozenConfig(pretrain_source="cache")
 
 
 def test_experiment_config_composes(hydra_conf) -> None:

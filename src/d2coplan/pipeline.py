@@ -286,12 +286,11 @@ def run_regime(cfg: Any, output_dir: str | Path, data: Any = None) -> dict[str, 
             "run it in one process"
         )
 
+    from .regimes.pretrained import starting_planner
+
     world = world_of(cfg.world)
     planner = cfg.planner
-    pretrained = None
-    if planner.checkpoint:
-        ckpt = resolve_path(planner.checkpoint)
-        pretrained = load_planner(ckpt, world, getattr(planner, "trusted_modules", ()))
+    pretrained, source = starting_planner(cfg, world)
     if cfg.train.threads:
         torch.set_num_threads(int(cfg.train.threads))
     ctx = make_context(
@@ -307,6 +306,7 @@ def run_regime(cfg: Any, output_dir: str | Path, data: Any = None) -> dict[str, 
         pretrained_planner=pretrained,
     )
     metrics, _, per = run_context(ctx)
+    metrics["pretrained_planner"] = source
     ci = paired_bootstrap(per["dmp_d2coplan"], per["dmp_dg"], seed=int(cfg.seed))
     metrics["dmp_d2coplan_minus_dmp_dg"] = ci
     write_metrics(metrics, output_dir)

@@ -94,19 +94,18 @@ def regime_context(
     config: Config, name: str, opts: DMPExperimentOptions, output_dir: Path, data
 ) -> Any:
     """The :class:`~d2coplan.regimes.RegimeContext` of regime ``name`` on the run's world/planner."""
-    from ..paths import resolve_path
-    from ..pipeline import build_model, load_planner, resolve_device, world_of
+    from ..pipeline import build_model, resolve_device, world_of
+    from ..regimes.pretrained import starting_planner
 
     world, planner = world_of(config.world), config.planner
-    pretrained = None
-    if planner.checkpoint:
-        pretrained = load_planner(resolve_path(planner.checkpoint), world)
+    regime = regime_config(config, name, opts)
+    pretrained, _ = starting_planner(config, world, regime)
     mapper = config.mapper
     if not isinstance(mapper, DMPMapperConfig):  # e.g. evaluate=dmp with mapper=oracle
         mapper = DMPMapperConfig()
     return make_context(
         world,
-        regime_config(config, name, opts),
+        regime,
         mapper,
         lambda: build_model(planner, world),
         output_dir,

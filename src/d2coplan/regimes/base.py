@@ -46,6 +46,16 @@ class RegimeConfig:
     data: MovingDataConfig = field(default_factory=MovingDataConfig)
     eval_scenes: int | None = None  # test episodes scored (None: the whole test split)
     eval_batch_size: int = 16  # episodes per planner call while scoring
+    pretrain_source: str = "static"  # separate/frozen without planner.checkpoint: static | episodes
+
+    def __post_init__(self) -> None:
+        from .pretrained import PRETRAIN_SOURCES
+
+        if self.pretrain_source not in PRETRAIN_SOURCES:
+            raise ValueError(
+                f"regime.pretrain_source={self.pretrain_source!r} is unknown; allowed: "
+                f"{list(PRETRAIN_SOURCES)}"
+            )
 
     def stages(self) -> dict[str, TrainConfig]:
         """The regime's training stages by name (the fields holding a TrainConfig)."""

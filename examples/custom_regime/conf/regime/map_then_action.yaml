@@ -8,6 +8,7 @@ data:  # moving-target episodes, Expert-labelled on the next-step truth (cached)
   seed: 0  # dataset seed
   chunk: 500  # episodes labelled per chunk
   cache_dir: ${data.cache_dir}  # cache folder, shared with the static datasets
+pretrain_source: episodes  # pre-train the planner below (static: reuse the static run's planner)
 pretrain: {epochs: 8, batch_size: 16, lr: 5.0e-3}  # planner on ground-truth next-step maps
 map_train: {epochs: 15, batch_size: 16, lr: 5.0e-3, train_scenes: 48, val_scenes: 32}  # DMP, map loss
 action_train: {epochs: 15, batch_size: 16, lr: 1.0e-3, train_scenes: 48, val_scenes: 32}  # DMP, action loss

@@ -1,5 +1,6 @@
-# separate: the planner learns from the action loss on ground-truth next-step maps, the DMP from
-# the weighted map loss; the two are composed afterwards (fields of d2coplan.regimes.RegimeOptions).
+# separate: the planner learns from the action loss on ground-truth maps (planner.checkpoint, else
+# the static run's planner, else pre-trained on the episodes' truth maps: pretrain_source), the DMP
+# from the weighted map loss; the two are composed afterwards (d2coplan.regimes.RegimeOptions).
 defaults:
   - separate_schema  # typed schema: misspelt or ill-typed keys fail at composition
   - _self_
@@ -11,7 +12,8 @@ data:  # moving-target episodes, Expert-labelled on the next-step truth (cached)
   seed: 0  # dataset seed (independent of the model seed)
   chunk: 500  # episodes labelled per chunk (part of the cache key)
   cache_dir: ${data.cache_dir}  # cache folder, shared with the static datasets
-pretrain:  # planner on ground-truth next-step maps (skipped when planner.checkpoint is set)
+pretrain_source: static  # without planner.checkpoint: static = the planner python -m d2coplan.train trains with this run's planner/data/train (cached, reused) | episodes = pretrain below
+pretrain:  # planner on the episodes' ground-truth next-step maps (pretrain_source: episodes only)
   epochs: 8  # passes over the training episodes; the best-validation weights are kept
   batch_size: 16  # episodes per batch (all their robots form one graph batch)
   lr: 5.0e-3  # Adam learning rate at the start of the cosine schedule
