@@ -286,51 +286,13 @@ def test_crop_encoder_appends_position() -> None:
 
 # ---------------------------------------------------------------- layers, graph properties
 @pytest.mark.parametrize("name", list(LAYERS))
-def test_layers_shapes_gradients_permutation(name: str) -> None:
-    torch.manual_seed(0)
+def test_layers_get_edge_weight_and_k_only_when_they_take_them(name: str) -> None:
+    # shapes, gradients, equivariance and isolation: tests/test_layer_conformance.py (every YAML)
     model = D2CoPlan(**SMALL_KW, layer=LAYERS[name])
-    random_biases(model)
     want_weight = name in ("graph_filter", "tag", "gcn")
     assert [w for w, _ in model._takes] == [want_weight, want_weight]
     if name == "tag":
         assert model.gnn[0].K == 1  # K=k_hops is passed to layers that take K
-    scenes, batch = batch_of(SMALL, 2, 6, seed=1)
-    out = model.train()(batch)
-    assert out.shape == (12, 5)
-    F.cross_entropy(out, torch.zeros(12, dtype=torch.long)).backward()
-    first = model.encoder.convs[0].weight.grad
-    assert first is not None and first.abs().sum() > 0
-    # permuting the robots of a scene permutes the logits the same way
-    model.eval()
-    perm = torch.tensor([3, 0, 5, 1, 4, 2])
-    permuted = scenes.clone()
-    permuted.robots[0] = scenes.robots[0, perm]
-    out_p = model(scenes_to_batch(SMALL, permuted)).view(2, 6, 5)
-    ref = model(batch).view(2, 6, 5)
-    torch.testing.assert_close(out_p[0], ref[0, perm], rtol=1e-4, atol=1e-5)
-    torch.testing.assert_close(out_p[1], ref[1], rtol=1e-4, atol=1e-5)
-
-
-@pytest.mark.parametrize("name", ["graph_filter", "gcn", "sage"])
-def test_isolated_robot_depends_on_own_map_only(name: str) -> None:
-    torch.manual_seed(0)
-    model = D2CoPlan(**SMALL_KW, layer=LAYERS[name]).eval()
-    random_biases(model)
-    scenes, batch = batch_of(SMALL, 1, 4, seed=5)
-    scenes.robots[0] = torch.tensor([[2, 2], [35, 35], [36, 30], [30, 36]])  # robot 0 far away
-    batch = scenes_to_batch(SMALL, scenes)
-    assert not (batch.edge_index == 0).any()
-    out = model(batch)
-    other = batch.clone()
-    other.local_window = batch.local_window.clone()
-    other.local_window[1:] = torch.rand_like(other.local_window[1:]) * (batch.local_window[1:] != 0)
-    out_other = model(other)
-    torch.testing.assert_close(out_other[0], out[0])
-    assert not torch.allclose(out_other[1:], out[1:])
-    own = batch.clone()
-    own.local_window = batch.local_window.clone()
-    own.local_window[0] = own.local_window[0] * 0.5
-    assert not torch.allclose(model(own)[0], out[0])
 
 
 def test_layer_given_as_import_path_and_partial_kwargs() -> None:
