@@ -19,9 +19,9 @@ call's peak and later calls read as zero); the target block reports the whole ev
 peak RSS (``VmHWM``) in a fresh subprocess. Slopes are least-squares fits of log time on log N over 100 <= N <= 2 000.
 
 Skipped, and said so in the table: quadratic baselines at N = 10 000 (sequential Expert, dense DG
-above N = 1 000, dense shift above 2 000), the training step at N = 10 000 (time), and the env
-step whenever its observation (full G x G local maps per robot and N x N adjacency, O(N G^2) and
-O(N^2): envs/ is not big-world yet) would exceed 0.5 GB.
+above N = 1 000, dense shift above 2 000) and the training step at N = 10 000 (time). The env
+step runs ``CoverageEnv(obs="window", graph="none")``: windows per robot and no N x N matrices
+(the policies build the sparse graph from the positions), O(N W^2 + G^2) memory.
 """
 
 from __future__ import annotations
@@ -136,12 +136,12 @@ def stages(n: int, g: int, quick: bool) -> dict[str, Callable[[], object] | None
         opt.step()
 
     env_step = None
-    if n * g * g * 4 + n * n * 5 <= 0.5e9:
+    if n * 53 * 53 + g * g * 4 <= 0.5e9:  # windows per robot + the scene's maps, no N x N
         from tensordict import TensorDict
 
         from d2coplan.envs import CoverageEnv
 
-        env = CoverageEnv(num_envs=1, n_robots=n, world=cfg, seed=0)
+        env = CoverageEnv(num_envs=1, n_robots=n, world=cfg, seed=0, graph="none")
         env.reset()
         act = TensorDict({("agents", "action"): labels.clone()}, batch_size=[1])
 

@@ -49,6 +49,7 @@ from ..world import (
 )
 from ..world.windows import plus_mask, window_half, window_size
 from .observations import (  # noqa: F401  (re-exported: the env's public names)
+    GRAPHS,
     NEXT_TARGETS_KEY,
     OBSERVATIONS,
     PRIVILEGED,
@@ -57,6 +58,7 @@ from .observations import (  # noqa: F401  (re-exported: the env's public names)
     UNCOVERED_KEY,
     _check_count,
     agent_maps,
+    check_layout,
     flat_channels,
     flat_size,
     make_specs,
@@ -73,7 +75,8 @@ class CoverageEnv(EnvBase):
 
     * ``("agents", "position")`` float ``[B, N, 2]``: ``(row, col)`` cell (integral values).
     * ``("agents", "adjacency")`` bool ``[B, N, N]`` and ``("agents", "graph_shift")`` float
-      ``[B, N, N]`` (per ``world.graph_shift``): row i is robot i's neighbourhood.
+      ``[B, N, N]`` (per ``world.graph_shift``): row i is robot i's neighbourhood (``graph="none"``:
+      left out, big teams; policies build the sparse graph from the positions).
     * ``("agents", "action")`` long ``[B, N]`` in ``[0, 4]`` (``Categorical(5)``).
     * ``("agents", "reward")`` float ``[B, N, 1]``: team coverage (shared) or each robot's marginal
       gain in robot-index order (``reward="marginal"``; they sum to the team coverage).
@@ -108,6 +111,7 @@ class CoverageEnv(EnvBase):
         seed: int | None = None,
         device: str | torch.device = "cpu",
         obs: str = "window",
+        graph: str = "dense",
     ) -> None:
         _check_count("num_envs", num_envs, 1)
         _check_count("n_robots", n_robots, 1)
@@ -118,8 +122,7 @@ class CoverageEnv(EnvBase):
             raise TypeError(f"world must be a WorldConfig or a mapping, got {type(world).__name__}")
         if reward not in REWARDS:
             raise ValueError(f"reward={reward!r} is unknown; allowed: {REWARDS}")
-        if obs not in OBSERVATIONS:
-            raise ValueError(f"obs={obs!r} is unknown; allowed: {OBSERVATIONS}")
+        check_layout(obs, graph)
         if not isinstance(covered_once, bool):
             raise TypeError(f"covered_once must be a bool, got {covered_once!r}")
         if seed is not None:
@@ -127,7 +130,7 @@ class CoverageEnv(EnvBase):
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.num_envs, self.n_robots, self.world = num_envs, n_robots, world
         self.max_steps, self.reward_kind, self.covered_once = max_steps, reward, covered_once
-        self.obs = obs
+        self.obs, self.graph = obs, graph
         self.n_agents = n_robots
         self.group_map = {"agents": [f"agent_{i}" for i in range(n_robots)]}
         self.half, self.window = window_half(world), window_size(world)
@@ -235,12 +238,10 @@ class CoverageEnv(EnvBase):
         """The observation of the current state (see the class docstring)."""
         s, w = self._state, self.world
         robots = s["robots"]
-        adj = adjacency(w, robots)
-        agents: dict[str, torch.Tensor] = {
-            "position": robots.float(),
-            "adjacency": adj,
-            "graph_shift": graph_shift(adj, w.graph_shift),
-        }
+        agents: dict[str, torch.Tensor] = {"position": robots.float()}
+        if self.graph == "dense":  # "none": policies build the graph from the positions
+            adj = adjacency(w, robots)
+            agents.update(adjacency=adj, graph_shift=graph_shift(adj, w.graph_shift))
         covered = self._covered_now() if self.covered_once else None
         agents.update(agent_maps(self, robots, covered))
         priv = {"targets": s["targets"].clone()}

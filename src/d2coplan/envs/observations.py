@@ -41,6 +41,10 @@ from ..world.windows import crop_windows, local_windows, window_size
 
 REWARDS = ("team", "marginal")
 OBSERVATIONS = ("window", "flat", "map")
+GRAPHS = ("dense", "none")
+"""``CoverageEnv(graph=)``: ``dense`` observes ``("agents", "adjacency")`` and ``"graph_shift"``
+``[B, N, N]``; ``none`` leaves them out (memory O(N W^2) for big teams), and policies build the
+sparse graph from ``("agents", "position")`` (what neighbours tell each other)."""
 
 #: The group of keys only centralized planners (Expert, Oracle) may read.
 PRIVILEGED = "privileged"
@@ -117,15 +121,24 @@ def split_observation(
     return out
 
 
+def check_layout(obs: str, graph: str) -> None:
+    """Raise naming the value and the allowed ones unless ``obs`` and ``graph`` are known."""
+    if obs not in OBSERVATIONS:
+        raise ValueError(f"obs={obs!r} is unknown; allowed: {OBSERVATIONS}")
+    if graph not in GRAPHS:
+        raise ValueError(f"graph={graph!r} is unknown; allowed: {GRAPHS}")
+
+
 def make_specs(env: Any) -> None:
     """Set ``env``'s observation, action, reward and done specs (batched: ``[B, N, ...]``)."""
     b, n, g, h = env.num_envs, env.n_robots, env.world.grid, env.world.history
     w, dev = env.window, env.device
     agents = {
         "position": Bounded(0.0, g - 1.0, shape=(b, n, 2), dtype=torch.float32, device=dev),
-        "adjacency": Binary(n, shape=(b, n, n), dtype=torch.bool, device=dev),
-        "graph_shift": Bounded(0.0, 1.0, shape=(b, n, n), dtype=torch.float32, device=dev),
     }
+    if getattr(env, "graph", "dense") == "dense":
+        agents["adjacency"] = Binary(n, shape=(b, n, n), dtype=torch.bool, device=dev)
+        agents["graph_shift"] = Bounded(0.0, 1.0, shape=(b, n, n), dtype=torch.float32, device=dev)
     moving, cov = env.world.moving, env.covered_once
     top = float(max_targets_per_cell(env.world))  # 1 for static scenes
 

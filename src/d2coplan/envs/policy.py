@@ -18,6 +18,7 @@ from tensordict.nn import TensorDictModuleBase
 
 from ..planners import Planner
 from ..world import Scenes, WorldConfig, check_actions, count_dtype, to_edge_index
+from ..world.graph import sparse_shift_operator
 from ..world.scenes import COUNT_DTYPES
 from ..world.windows import windows_to_maps
 from .coverage import OBSERVATIONS, TARGETS_KEY, split_observation
@@ -266,7 +267,12 @@ class D2CoPlanPolicy(_AgentsView):
         covered_once: bool = False,
         skip_covered: bool = True,
         device: str | torch.device | None = None,
+        graph: str = "dense",
     ) -> None:
+        from .observations import GRAPHS
+
+        if graph not in GRAPHS:
+            raise ValueError(f"graph={graph!r} is unknown; allowed: {GRAPHS}")
         model = getattr(model, "model", model)  # a LearnedPlanner holds its network as .model
         grid = getattr(model, "grid", world.grid)
         if grid != world.grid and not getattr(model, "grid_free", False):
@@ -282,8 +288,8 @@ class D2CoPlanPolicy(_AgentsView):
         super().__init__(world, obs, covered_once, c != 1, skip_covered)
         if device is not None:
             model = model.to(device)
-        self.model = model.eval()
-        self.in_keys = [*self.in_keys, GRAPH_SHIFT_KEY]
+        self.model, self.graph = model.eval(), graph
+        self.in_keys = [*self.in_keys, GRAPH_SHIFT_KEY] if graph == "dense" else self.in_keys
         self.out_keys = [ACTION_KEY, LOGITS_KEY]
 
     @torch.no_grad()
@@ -296,9 +302,13 @@ class D2CoPlanPolicy(_AgentsView):
         robots = tensordict[POSITION_KEY]
         lead, n = robots.shape[:-2], robots.shape[-2]
         _, view = _flatten_lead(self.view(tensordict), 4)  # [M, N, C, W, W] (or G, G)
-        _, shift = _flatten_lead(tensordict[GRAPH_SHIFT_KEY], 2)  # [M, N, N]
         m = view.shape[0]
-        edge_index, edge_weight = to_edge_index(shift.to(dev))
+        if self.graph == "dense":
+            _, shift = _flatten_lead(tensordict[GRAPH_SHIFT_KEY], 2)  # [M, N, N]
+            edge_index, edge_weight = to_edge_index(shift.to(dev))
+        else:  # the same edges and weights from the positions, without N x N (cell list)
+            cells = robots.reshape(m, n, 2).round().long().to(dev)
+            edge_index, edge_weight = sparse_shift_operator(self.world, cells)
         node = view.reshape(m * n, *view.shape[2:]).to(dev).float()
         fields = {
             ("x" if self.obs == "map" else "local_window"): node,
@@ -316,4 +326,4 @@ class D2CoPlanPolicy(_AgentsView):
         return tensordict
 
     def __repr__(self) -> str:
-        return f"D2CoPlanPolicy(obs={self.obs!r}, history={self.history})"
+        return f"D2CoPlanPolicy(obs={self.obs!r}, history={self.history}, graph={self.graph!r})"
