@@ -7,6 +7,7 @@ import _thread
 import json
 import os
 import re
+import signal
 import stat
 import subprocess
 import sys
@@ -132,6 +133,16 @@ def test_cache_entry_that_is_a_folder_is_refused_before_generating(
 # --- Ctrl-C during generation: stops at once, keeps finished chunks, resumes --------------------
 
 
+@pytest.fixture()
+def sigint_raises():
+    """Python's own Ctrl-C handler for SIGINT, whatever the launcher left (a shell starts background
+    jobs with SIGINT ignored, and then ``_thread.interrupt_main`` does nothing)."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
+@pytest.mark.usefixtures("sigint_raises")
 def test_ctrl_c_stops_generation_within_a_second() -> None:
     interrupted_at: list[float] = []
     lock = threading.Lock()
@@ -151,6 +162,7 @@ def test_ctrl_c_stops_generation_within_a_second() -> None:
     assert stopped < 1.5, f"took {stopped:.1f} s to stop"
 
 
+@pytest.mark.usefixtures("sigint_raises")
 @pytest.mark.parametrize("kind", ["static", "moving"])
 def test_ctrl_c_keeps_finished_chunks_and_the_next_run_resumes_to_the_same_bytes(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, kind: str
