@@ -37,9 +37,10 @@ def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="config")
 def main(cfg: DictConfig) -> None:
     """Hydra entry point."""
-    from .nn import keep_freed_memory
+    from .nn import flush_denormals, keep_freed_memory
 
     keep_freed_memory()  # reuse freed activation pages (see d2coplan.nn.perf)
+    flush_denormals()  # subnormal weights of trained models are slow on the CPU (d2coplan.nn.perf)
     output_dir = Path(HydraConfig.get().runtime.output_dir)
     run(cfg, output_dir)
     print(f"results: {output_dir}", flush=True)

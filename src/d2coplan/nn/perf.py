@@ -1,10 +1,13 @@
-"""CPU training speed switch that is not part of any module: keep freed memory in the heap."""
+"""CPU speed switches that are not part of any module: keep freed memory in the heap, and flush
+subnormal floats to zero."""
 
 from __future__ import annotations
 
 import ctypes
 import ctypes.util
 import sys
+
+import torch
 
 _M_TRIM_THRESHOLD, _M_MMAP_MAX = -1, -4
 
@@ -27,3 +30,15 @@ def keep_freed_memory(enable: bool = True) -> bool:
         )
     except (OSError, AttributeError):
         return False
+
+
+def flush_denormals(enable: bool = True) -> bool:
+    """Treat subnormal floats (``|x| < 1.2e-38``) as zero on the CPU; True where it applied.
+
+    Weight decay drives the weights of rarely used units towards zero; once they are subnormal,
+    every multiply with them takes a slow microcode path. In the default recipe about 3.6 % of the
+    weights are subnormal after 54 epochs, and a training step is then 2.6x slower without this
+    (``benchmarks/denormals.py``). Values that small change no result. A process-wide setting:
+    call it from an entry point.
+    """
+    return bool(torch.set_flush_denormal(bool(enable)))

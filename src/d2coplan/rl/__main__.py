@@ -21,10 +21,12 @@ register_configs()
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="rl")
 def main(cfg: DictConfig) -> float:
     """Hydra entry point; returns the RL planner's mean greedy evaluation coverage."""
+    from ..nn import flush_denormals
     from ..paths import resolve_path
     from .config import RLConfig
     from .ppo import METRICS, train_rl
 
+    flush_denormals()  # subnormal weights of trained models are slow on the CPU (d2coplan.nn.perf)
     run = OmegaConf.to_object(cfg)
     if not isinstance(run, RLConfig):
         raise TypeError(f"expected the rl config (conf/rl.yaml), got {type(run).__name__}")
