@@ -174,12 +174,12 @@ def generate(
         raise ValueError("parts_dir keeps Expert-labelled chunks; it cannot be used with a labeler")
     if gains and (labeler is not None or parts_dir is not None):
         raise ValueError("gains=True labels with the Expert in memory: no labeler, no parts_dir")
-    labeler = labeler or Expert(config)
+    labeler = labeler or Expert(config)  # with gains=True always this Expert (checked above)
 
     def make(m: int, g: torch.Generator) -> tuple[torch.Tensor, ...]:
         scenes = sample_scenes(config, m, n_robots, g)
         if gains:
-            labels, gain = Expert(config, engine="sequential").with_gains(scenes)
+            labels, gain = labeler.with_gains(scenes)
         else:
             labels, gain = labeler(scenes), None
         out = (pack_targets(scenes.targets), scenes.robots.to(torch.int16), labels.to(torch.int8))

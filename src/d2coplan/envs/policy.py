@@ -269,10 +269,9 @@ class D2CoPlanPolicy(_AgentsView):
         device: str | torch.device | None = None,
         graph: str = "dense",
     ) -> None:
-        from .observations import GRAPHS
+        from .observations import check_layout
 
-        if graph not in GRAPHS:
-            raise ValueError(f"graph={graph!r} is unknown; allowed: {GRAPHS}")
+        check_layout(obs, graph)
         model = getattr(model, "model", model)  # a LearnedPlanner holds its network as .model
         grid = getattr(model, "grid", world.grid)
         if grid != world.grid and not getattr(model, "grid_free", False):

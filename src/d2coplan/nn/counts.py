@@ -84,21 +84,6 @@ def sub_boxes(
     return torch.tensor(boxes, dtype=torch.long).view(-1, 4)
 
 
-def box_sums(windows: torch.Tensor, boxes: torch.Tensor, half: int) -> torch.Tensor:
-    """Sums of ``windows [n, C, 2h+1, 2h+1]`` over relative boxes ``[M, 4]``: ``[n, C, M]``.
-
-    One matmul with a fixed 0/1 indicator matrix (boxes relative to the window centre ``half``).
-    """
-    side = 2 * half + 1
-    ar = torch.arange(side, device=windows.device) - half
-    b = boxes.to(windows.device)
-    rows = (ar[None, :] >= b[:, 0:1]) & (ar[None, :] <= b[:, 1:2])  # [M, side]
-    cols = (ar[None, :] >= b[:, 2:3]) & (ar[None, :] <= b[:, 3:4])
-    ind = (rows[:, :, None] & cols[:, None, :]).reshape(len(b), side * side).to(windows.dtype)
-    n, c = windows.shape[:2]
-    return (windows.reshape(n * c, side * side) @ ind.T).view(n, c, len(b))
-
-
 class FootprintCounts(nn.Module):
     """Fixed count layer: ``x [n, C, G, G], pos [n, 2] -> [n, C * (5 + M)]`` (no parameters).
 

@@ -62,10 +62,8 @@ class Expert:
         gains = torch.zeros(b, n, N_ACTIONS, device=scenes.robots.device)
         acts = torch.zeros(b, n, dtype=torch.long, device=scenes.robots.device)
         for i in range(0, b, self.chunk):
-            sl = slice(i, i + self.chunk)
-            part = gains[sl]
-            acts[sl] = greedy_assign(scenes.targets[sl], fp[sl], gains=part)
-            gains[sl] = part
+            sl = slice(i, i + self.chunk)  # gains[sl] is a view: greedy_assign fills it in place
+            acts[sl] = greedy_assign(scenes.targets[sl], fp[sl], gains=gains[sl])
         return acts, gains
 
     def __repr__(self) -> str:

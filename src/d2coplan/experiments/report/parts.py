@@ -124,23 +124,22 @@ class Report:
         opts = self._gen_options(axis, test)
         sec.numbers = {"models": {}}
         for i, (label, base) in enumerate(self.models(key)):
+            sub = key if i == 0 else f"{key}_{i}"  # output folder and figure name of this model
             rows = []
             for value in train:
                 c = self.at(value, None, base) if axis == "n_robots" else self.at(None, value, base)
                 c = dataclasses.replace(c, evaluate=opts)
-                sub = key if i == 0 else f"{key}_{i}"
                 row = evaluate_row(c, self.out / sub / f"train_{value}", opts)
                 rows.append(row)
                 sec.reuse.append(row["reuse"])
                 self.reuses.append(row["reuse"])
-            table = write_table(rows, self.out / (key if i == 0 else f"{key}_{i}"), title)
+            table = write_table(rows, self.out / sub, title)
             nums = {k: table[k] for k in ("axis", "train", "test", "ratio", "dg_ratio")}
             if i == 0:
                 sec.numbers.update(nums)
             sec.numbers["models"][label] = nums
             sec.body += self._table_body(label, rows, table, opts, with_dg=i == 0)
-            png = f"{key}.png" if i == 0 else f"{key}_{i}.png"
-            sec.figures.append(self.figure(table["files"]["png"], png))
+            sec.figures.append(self.figure(table["files"]["png"], f"{sub}.png"))
 
     @staticmethod
     def _table_body(label: str, rows: list, table: dict, opts: Any, with_dg: bool) -> str:

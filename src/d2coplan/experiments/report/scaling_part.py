@@ -44,11 +44,11 @@ def run_scaling(rep: Report, sec: Section) -> None:
         out = rep.out / ("scaling" if i == 0 else f"scaling_{i}")
         runs.append((label, scaling.run(with_checkpoint(base, r.checkpoint, evaluate=e), out), r))
     main = runs[0][1]
-    by = {(x["n_robots"], x["planner"]): x for x in main["rows"]}
     ns = sorted({x["n_robots"] for x in main["rows"]})
     dg = main["coverage"].get("dg", {})
     labels = [label for label, _, _ in runs]
     cmp_by = [{(x["n_robots"], x["planner"]): x for x in res["rows"]} for _, res, _ in runs]
+    by = cmp_by[0]  # the scale's planner: every baseline's row
     intervals = {
         label: {n: per_scene_vs_dg(res["coverage"], dg, n) for n in ns if n in dg}
         for label, res, _ in runs
