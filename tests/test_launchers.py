@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from hydra import compose
@@ -70,8 +71,8 @@ def test_every_preset_key_has_a_comment(name):
     _check_comments(f"hydra/launcher/{name}.yaml")
 
 
-@pytest.mark.slow
-def test_submitit_local_runs_a_two_job_sweep(tmp_path):
+def _submitit_sweep(tmp_path, *overrides: str) -> tuple[subprocess.CompletedProcess, Path]:
+    """A tiny ``python -m d2coplan.train --multirun`` on the local submitit launcher."""
     sweep = tmp_path / "sweep"
     env = dict(os.environ, HYDRA_FULL_ERROR="1", OMP_NUM_THREADS="1")
     proc = subprocess.run(
@@ -81,10 +82,10 @@ def test_submitit_local_runs_a_two_job_sweep(tmp_path):
             "d2coplan.train",
             "--multirun",
             "hydra/launcher=local_submitit",
+            *overrides,
             *TINY_WORLD,
             *TINY_TRAIN,
             "train.threads=1",
-            "train.lr=1e-3,5e-3",
             f"data.cache_dir={tmp_path / 'cache'}",
             f"hydra.sweep.dir={sweep}",
         ],
@@ -94,6 +95,12 @@ def test_submitit_local_runs_a_two_job_sweep(tmp_path):
         text=True,
         timeout=300,
     )
+    return proc, sweep
+
+
+@pytest.mark.slow
+def test_submitit_local_runs_a_two_job_sweep(tmp_path):
+    proc, sweep = _submitit_sweep(tmp_path, "train.lr=1e-3,5e-3")
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "Submitit 'local' sweep" in proc.stderr + proc.stdout
     jobs = sorted(p.parent.name for p in sweep.glob("*/metrics.json"))
@@ -107,28 +114,7 @@ def test_submitit_local_runs_a_two_job_sweep(tmp_path):
 
 @pytest.mark.slow
 def test_submitit_tasks_per_node_2_trains_one_model_with_two_ddp_ranks(tmp_path):
-    sweep = tmp_path / "sweep"
-    env = dict(os.environ, HYDRA_FULL_ERROR="1", OMP_NUM_THREADS="1")
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "d2coplan.train",
-            "--multirun",
-            "hydra/launcher=local_submitit",
-            "hydra.launcher.tasks_per_node=2",
-            *TINY_WORLD,
-            *TINY_TRAIN,
-            "train.threads=1",
-            f"data.cache_dir={tmp_path / 'cache'}",
-            f"hydra.sweep.dir={sweep}",
-        ],
-        cwd=tmp_path,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    proc, sweep = _submitit_sweep(tmp_path, "hydra.launcher.tasks_per_node=2")
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert len(list(sweep.rglob("metrics.json"))) == 1  # one job, two tasks, rank 0 writes
     scale = json.loads((sweep / "0" / "metrics.json").read_text())["scale"]
