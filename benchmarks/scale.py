@@ -21,7 +21,10 @@ peak RSS (``VmHWM``) in a fresh subprocess. Slopes are least-squares fits of log
 Skipped, and said so in the table: quadratic baselines at N = 10 000 (sequential Expert, dense DG
 above N = 1 000, dense shift above 2 000) and the training step at N = 10 000 (time). The env
 step runs ``CoverageEnv(obs="window", graph="none")``: windows per robot and no N x N matrices
-(the policies build the sparse graph from the positions), O(N W^2 + G^2) memory.
+(the policies build the sparse graph from the positions), O(N W^2 + G^2) memory. The ``dmp``
+stage is DMP + DG's input on a moving-target episode of the same size: the DMP on every robot's
+history windows plus the union of the believed cells (``DMPMapper.belief``, O(N W^2 + G^2)); its
+baseline ``dmp_dense`` runs the same DMP on ``[N, H, G, G]`` histories (skipped above 0.5 GB).
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from __future__ import annotations
 import argparse
 import ctypes
 import ctypes.util
+import dataclasses
 import math
 import os
 import resource
@@ -43,17 +47,25 @@ import psutil
 import torch
 
 from d2coplan.data.batch import graph_batch, scenes_to_batch
+from d2coplan.mappers import MappedPlanner
+from d2coplan.mappers.dmp import DMPMapper, DMPMapperConfig
 from d2coplan.nn import D2CoPlan
 from d2coplan.planners import DecentralizedGreedy, Expert
 from d2coplan.planners.learned import LearnedPlanner
 from d2coplan.world import WorldConfig, sample_scenes
+from d2coplan.world.motion import sample_episodes
 
 SCALED = (20, 100, 500, 1000, 2000, 10000)
 FIXED = (20, 50, 100, 200, 500, 1000)
 QUICK_SCALED = (20, 100, 500)
 QUICK_FIXED = (20, 100, 200)
-STAGES = ("sample", "expert", "dg", "d2coplan", "train", "env")
-BASELINES = {"expert": "expert_seq", "dg": "dg_dense", "graph": "graph_dense"}
+STAGES = ("sample", "expert", "dg", "d2coplan", "train", "env", "dmp")
+BASELINES = {
+    "expert": "expert_seq",
+    "dg": "dg_dense",
+    "graph": "graph_dense",
+    "dmp": "dmp_dense",
+}
 
 
 def large_tensors_to_mmap() -> bool:
@@ -112,6 +124,12 @@ def measure(fn: Callable[[], object], repeat: int, budget: float = 3.0) -> tuple
     return best, peak
 
 
+def dmp_mapper(world: WorldConfig) -> DMPMapper:
+    """The DMP mapper at paper sizes (cropped DMP, weights untrained: timing only)."""
+    torch.manual_seed(0)
+    return DMPMapperConfig().build(world)
+
+
 def crop_model(grid: int) -> D2CoPlan:
     """The crop-encoder D2CoPlan at paper GNN sizes (weights untrained: timing only)."""
     torch.manual_seed(0)
@@ -149,6 +167,10 @@ def stages(n: int, g: int, quick: bool) -> dict[str, Callable[[], object] | None
             env.step(act.clone())
 
     win = torch.zeros(1, n, 1, 53, 53)
+    moving = dataclasses.replace(cfg, moving=True)
+    episodes = sample_episodes(moving, 1, n, torch.Generator().manual_seed(n + g))
+    mapper = dmp_mapper(moving)
+    dense_bytes = n * moving.history * g * g * 4  # the [N, H, G, G] float histories alone
     out: dict[str, Callable[[], object] | None] = {
         "sample": lambda: sample_scenes(cfg, 1, n, torch.Generator().manual_seed(0)),
         "expert": lambda: Expert(cfg)(scenes),
@@ -157,6 +179,10 @@ def stages(n: int, g: int, quick: bool) -> dict[str, Callable[[], object] | None
         "train": train if n <= 2000 else None,
         "env": env_step,
         "graph": lambda: graph_batch(cfg, scenes.robots, local_window=win, sparse=True),
+        "dmp": lambda: mapper.belief(episodes),
+        "dmp_dense": (lambda: (mapper.maps(episodes)[:, :, 0] > mapper.threshold).any(1))
+        if dense_bytes <= 0.5e9
+        else None,
         "expert_seq": (lambda: Expert(cfg, engine="sequential")(scenes)) if n <= 2000 else None,
         "dg_dense": (lambda: DecentralizedGreedy(cfg, dense=True)(scenes)) if n <= 1000 else None,
         "graph_dense": (lambda: graph_batch(cfg, scenes.robots, local_window=win, sparse=False))
@@ -227,10 +253,15 @@ def target_block() -> None:
     scenes = sample_scenes(cfg, 1, 1000, torch.Generator().manual_seed(0))
     planner = LearnedPlanner(crop_model(700), cfg)
     targets = {"expert": 0.5, "dg": 0.5, "d2coplan": 0.5}
+    moving = dataclasses.replace(cfg, moving=True)
+    episodes = sample_episodes(moving, 1, 1000, torch.Generator().manual_seed(0))
+    mapper = dmp_mapper(moving)
+    dmp_dg = MappedPlanner(mapper, DecentralizedGreedy(moving), moving)
     fns = {
         "expert": lambda: Expert(cfg)(scenes),
         "dg": lambda: DecentralizedGreedy(cfg)(scenes),
         "d2coplan": lambda: planner(scenes),
+        "dmp + dg": lambda: dmp_dg(episodes),
     }
     for threads in (2, 1):
         torch.set_num_threads(threads)
@@ -241,9 +272,12 @@ def target_block() -> None:
                 t = time.perf_counter()
                 fn()
                 times.append(time.perf_counter() - t)
-            best, goal = min(times), targets[name]
-            verdict = "meets" if best <= goal else f"misses by {best - goal:.3f} s"
+            best, goal = min(times), targets.get(name)
             calls = " ".join(f"{x:.3f}" for x in times)
+            if goal is None:
+                print(f"  {name:>9}: best {best:.3f} s of [{calls}] (no target)")
+                continue
+            verdict = "meets" if best <= goal else f"misses by {best - goal:.3f} s"
             print(f"  {name:>9}: best {best:.3f} s of [{calls}] (target <= {goal} s: {verdict})")
     peak = peak_rss_bytes() / 2**30
     verdict = "meets" if peak <= 4 else f"misses by {peak - 4:.2f} GiB"

@@ -10,6 +10,7 @@ from torch import nn
 
 from d2coplan.mappers import DMPMapper, MappedPlanner, OracleMapper
 from d2coplan.nn.dmp import DMP, map_iou, occupancy_probability, weighted_map_loss
+from d2coplan.nn.encoder import node_windows
 from d2coplan.planners import DecentralizedGreedy, Expert
 from d2coplan.world import Scenes, WorldConfig, coverage, local_map_masks, local_maps
 from d2coplan.world.motion import sample_episodes
@@ -48,6 +49,39 @@ def test_crop_equals_dense_inside_the_window_also_at_borders() -> None:
     )
     with pytest.raises(ValueError, match="zero outside"):
         m(torch.ones(n, 3, 40, 40), ep.robots.reshape(n, 2))
+
+
+def test_window_forward_equals_dense_inside_the_window_also_at_borders() -> None:
+    """The DMP on history windows (plus a zero halo) gives the dense logits on each window."""
+    torch.manual_seed(1)
+    ep = sample_episodes(CFG, 3, 6, torch.Generator().manual_seed(2))
+    ep.robots[0, :4] = torch.tensor([[0, 0], [39, 39], [0, 20], [25, 39]])
+    n, pos = 3 * 6, ep.robots.reshape(18, 2)
+    x = ep.history(CFG).reshape(n, 3, 40, 40)
+    m = DMP(in_channels=3, kernel_size=5)  # no crop window: the dense path is the reference
+    for p in m.parameters():
+        nn.init.normal_(p)
+    dense = node_windows(m(x), pos, WINDOW)
+    win = m.forward_window(node_windows(x, pos, WINDOW), pos, CFG.grid)
+    assert win.shape == (n, 2, 2 * WINDOW + 1, 2 * WINDOW + 1)
+    torch.testing.assert_close(win, dense, atol=1e-5, rtol=1e-5)
+    with pytest.raises(ValueError, match="history windows"):
+        m.forward_window(torch.zeros(n, 2, 23, 23), pos, CFG.grid)
+
+
+def test_mapper_windows_are_its_maps_cropped_and_belief_their_union() -> None:
+    ep = sample_episodes(CFG, 4, 9, torch.Generator().manual_seed(3))
+    ep.robots[1, :3] = torch.tensor([[0, 0], [39, 0], [39, 39]])
+    for crop in (True, False):
+        torch.manual_seed(0)
+        mapper = DMPMapper(DMP(window=WINDOW if crop else None), CFG, chunk=7)
+        for p in mapper.dmp.parameters():
+            nn.init.normal_(p, std=0.3)
+        maps, win = mapper.maps(ep), mapper.windows(ep)
+        want = node_windows(maps.reshape(36, 1, 40, 40), ep.robots.reshape(36, 2), WINDOW)
+        torch.testing.assert_close(win.reshape(want.shape), want, atol=1e-6, rtol=1e-6)
+        dense_belief = (maps[:, :, 0] > mapper.threshold).any(1)
+        assert dense_belief.sum() > 0 and torch.equal(mapper.belief(ep).targets, dense_belief)
 
 
 def test_weighted_cross_entropy_by_hand() -> None:
@@ -89,6 +123,10 @@ class _PerfectDMP(nn.Module):
     def occupancy(self, x, window, pos=None):
         return self.truth[: x.shape[0]] * window
 
+    def occupancy_window(self, x, pos, grid, mask=None):
+        win = node_windows(self.truth[: x.shape[0]], pos, x.shape[-1] // 2)
+        return win if mask is None else win * mask
+
 
 def test_oracle_and_dmp_mappers_compose_with_planners() -> None:
     ep = sample_episodes(CFG, 4, 5, torch.Generator().manual_seed(1))
@@ -110,7 +148,7 @@ def test_oracle_and_dmp_mappers_compose_with_planners() -> None:
         coverage(CFG, ep.next_scenes, dg),
         coverage(CFG, ep.next_scenes, DecentralizedGreedy(CFG)(occ)),
     )
-    # a learned planner receives the DMP's probabilities as batch.x
+    # a learned planner receives the DMP's probabilities on each robot's window
     seen = {}
 
     class Probe(nn.Module):
@@ -119,11 +157,12 @@ def test_oracle_and_dmp_mappers_compose_with_planners() -> None:
             self.w = nn.Parameter(torch.zeros(()))
 
         def forward(self, batch):
-            seen["x"] = batch.x
-            return torch.zeros(batch.x.shape[0], 5)
+            seen["x"] = batch.local_window
+            return torch.zeros(batch.local_window.shape[0], 5)
 
     MappedPlanner(perfect, Probe(), CFG, batch_size=4)(ep)
-    assert torch.equal(seen["x"], (truth > 0).float())  # what the perfect DMP predicts
+    want = node_windows((truth > 0).float(), ep.robots.reshape(20, 2), WINDOW)
+    assert torch.equal(seen["x"], want)  # what the perfect DMP predicts
     # the real DMP's maps are probabilities, zero outside each robot's window
     real = DMPMapper(DMP(window=WINDOW), CFG).maps(ep)
     win = local_map_masks(CFG, ep.robots)[:, :, None]

@@ -12,6 +12,7 @@ from d2coplan.world.windows import (
     plus_mask,
     window_size,
     windows_to_maps,
+    windows_union,
 )
 
 WORLDS = [WorldConfig(), WorldConfig(grid=40, step=8, sensing_range=3, comm_range=12.0)]
@@ -65,3 +66,21 @@ def test_plus_mask_shape() -> None:
     # arms 13 x 53 each, overlapping in the 13 x 13 stay box
     assert int(m.sum()) == 2 * 13 * 53 - 13 * 13
     assert bool(m[26, 0]) and bool(m[0, 26]) and not bool(m[0, 0])
+
+
+@pytest.mark.parametrize("dtype", [torch.bool, torch.uint8, torch.float32])
+def test_windows_union_is_the_max_of_the_full_maps(dtype: torch.dtype) -> None:
+    """Against the O(N G^2) path: every window written back to a full map, then max over robots."""
+    world = WORLDS[1]
+    s = sample_scenes(world, 3, 9, torch.Generator().manual_seed(4))
+    g = world.grid
+    s.robots[0, :3] = torch.tensor([[0, 0], [g - 1, g - 1], [0, g - 1]])
+    counts = s.targets.to(torch.uint8) * torch.randint(1, 5, s.targets.shape, dtype=torch.uint8)
+    values = counts.bool() if dtype == torch.bool else counts.to(dtype)
+    both = torch.stack([values, values.flip(-1)], dim=1)  # [B, 2, G, G]: channels too
+    win = local_windows(world, s.robots, both)  # [B, N, 2, W, W]
+    got = windows_union(world, win, s.robots)
+    full = windows_to_maps(world, win, s.robots)  # [B, N, 2, G, G]
+    want = full.any(1) if dtype == torch.bool else full.amax(1)
+    assert got.dtype == dtype and got.shape == (3, 2, g, g) and torch.equal(got, want)
+    assert torch.equal(windows_union(world, win[:, :, 0], s.robots), want[:, 0])

@@ -20,7 +20,7 @@ from ..planners import Planner
 from ..world import Scenes, WorldConfig, check_actions, count_dtype, to_edge_index
 from ..world.graph import sparse_shift_operator
 from ..world.scenes import COUNT_DTYPES
-from ..world.windows import windows_to_maps
+from ..world.windows import windows_union
 from .coverage import OBSERVATIONS, TARGETS_KEY, split_observation
 
 POSITION_KEY = ("agents", "position")
@@ -166,15 +166,15 @@ class _AgentsView(TensorDictModuleBase):
     def known_targets(self, tensordict: TensorDictBase) -> torch.Tensor:
         """The targets the team's views hold together: bool (counts when moving) ``[M, G, G]`` over
         flattened leading dims (the union of every robot's window placed on the grid, a max over
-        robots for counts, since windows agree on the cells they share; memory O(N G^2))."""
+        robots for counts, since windows agree on the cells they share; memory O(G^2 + N W^2),
+        O(N G^2) only for ``obs="map"``)."""
         view = self.view(tensordict)[..., 0, :, :]  # [..., N, W, W] or [..., N, G, G]
         robots = tensordict[POSITION_KEY]
         _, view = _flatten_lead(view, 3)
         if self.obs == "map":
             return view.any(1) if view.dtype == torch.bool else view.amax(1)
         _, cells = _flatten_lead(robots, 2)
-        maps = windows_to_maps(self.world, view[:, :, None], cells.round().long())[:, :, 0]
-        return maps.any(1) if maps.dtype == torch.bool else maps.amax(1)
+        return windows_union(self.world, view, cells.round().long())
 
 
 class DecentralizedPolicy(_AgentsView):

@@ -9,7 +9,9 @@ How a map reaches a planner (:class:`MappedPlanner`):
   targets (``mapper.belief``).
 
 A mapper is any object with ``maps(episodes) -> float [B, N, 1, G, G]`` and
-``belief(episodes) -> Scenes`` (:class:`Mapper`).
+``belief(episodes) -> Scenes`` (:class:`Mapper`); one that also has ``windows(episodes) -> float
+[B, N, 1, W, W]`` (the same maps on each robot's egocentric window, as the DMP's) feeds learned
+planners those instead, so memory grows with robots x window, not robots x grid.
 """
 
 from __future__ import annotations
@@ -71,13 +73,17 @@ class MappedPlanner:
 
     @torch.no_grad()
     def _learned(self, episodes: Episodes) -> torch.Tensor:
-        maps = self.mapper.maps(episodes)
         model = self.model
         was_training = model.training
         model.eval()
         try:
             dev = next(model.parameters()).device
-            batch = graph_batch(self.config, episodes.robots.to(dev), maps.to(dev))
+            robots = episodes.robots.to(dev)
+            if hasattr(self.mapper, "windows"):  # egocentric windows: memory O(N W^2)
+                windows = self.mapper.windows(episodes).to(dev)
+                batch = graph_batch(self.config, robots, local_window=windows)
+            else:
+                batch = graph_batch(self.config, robots, self.mapper.maps(episodes).to(dev))
             logits = model(batch)
         finally:
             model.train(was_training)

@@ -18,6 +18,7 @@ from torch import nn
 
 from ..world import Scenes, WorldConfig, local_map_masks
 from ..world.motion import Episodes, observation_history
+from ..world.windows import local_windows, plus_mask, windows_union
 
 
 @dataclass
@@ -93,11 +94,44 @@ class DMPMapper:
             self.dmp.train(was_training)
         return torch.cat(out).view(b, n, 1, g, g)
 
+    @torch.no_grad()
+    def windows(self, episodes: Episodes) -> torch.Tensor:
+        """The same probabilities on each robot's egocentric window: float ``[B, N, 1, W, W]``
+        (zero outside the plus window), from its history windows; memory O(N W^2), not O(N G^2).
+
+        Equals :meth:`maps` cropped around each robot (the DMP runs on the window plus a zero halo,
+        :meth:`~d2coplan.nn.dmp.DMP.forward_window`).
+        """
+        b, n, c = episodes.batch_size[0], episodes.n_robots, self.config
+        hist = local_windows(c, episodes.robots, episodes.counts[:, :-1])  # [B, N, H, W, W]
+        w = hist.shape[-1]
+        hist = hist.reshape(b * n, -1, w, w)
+        pos = episodes.robots.reshape(b * n, 2)
+        plus = plus_mask(c)
+        was_training = self.dmp.training
+        self.dmp.eval()
+        try:
+            dev = next(self.dmp.parameters()).device
+            out = [
+                self.dmp.occupancy_window(
+                    hist[i : i + self.chunk].to(dev).float(),
+                    pos[i : i + self.chunk].to(dev),
+                    c.grid,
+                    plus.to(dev),
+                ).cpu()
+                for i in range(0, b * n, self.chunk)
+            ]
+        finally:
+            self.dmp.train(was_training)
+        return torch.cat(out).view(b, n, 1, w, w)
+
     def belief(self, episodes: Episodes) -> Scenes:
-        """Believed targets, bool ``[B, G, G]``: union over robots of ``maps > threshold`` (maps are
-        zero outside windows); a believed cell counts as one target (the DMP predicts occupancy)."""
-        believed = (self.maps(episodes)[:, :, 0] > self.threshold).any(dim=1)
-        return Scenes(targets=believed, robots=episodes.robots, batch_size=episodes.batch_size)
+        """Believed targets, bool ``[B, G, G]``: union over robots of the cells whose probability
+        exceeds ``threshold`` in their windows; a believed cell counts as one target (the DMP
+        predicts occupancy). Built from :meth:`windows` (memory O(G^2 + N W^2))."""
+        believed = self.windows(episodes)[:, :, 0] > self.threshold  # [B, N, W, W]
+        targets = windows_union(self.config, believed, episodes.robots)
+        return Scenes(targets=targets, robots=episodes.robots, batch_size=episodes.batch_size)
 
     def __repr__(self) -> str:
         return f"DMPMapper(threshold={self.threshold})"

@@ -25,6 +25,15 @@ def _box_index(pos: torch.Tensor, size: int, width: int) -> torch.Tensor:
     return idx.reshape(pos.shape[0], size * size)
 
 
+def in_grid(pos: torch.Tensor, size: int, grid: int) -> torch.Tensor:
+    """Which cells of the ``size x size`` boxes centred on cells ``pos [n, 2]`` lie on a
+    ``grid x grid`` world: bool ``[n, 1, size, size]``."""
+    ar = torch.arange(size, device=pos.device) - size // 2
+    rows = (pos[:, 0, None] + ar >= 0) & (pos[:, 0, None] + ar < grid)
+    cols = (pos[:, 1, None] + ar >= 0) & (pos[:, 1, None] + ar < grid)
+    return rows[:, None, :, None] & cols[:, None, None, :]
+
+
 class DMP(nn.Module):
     """Conv kxk (same padding) -> ReLU -> ... -> Conv: ``[n, H, G, G] -> logits [n, 2, G, G]``.
 
@@ -87,6 +96,19 @@ class DMP(nn.Module):
             return self.net(x.contiguous(memory_format=torch.channels_last))
         return self._forward_crop(x, pos.long())
 
+    def _box_logits(self, a: torch.Tensor, pos: torch.Tensor, grid: int) -> torch.Tensor:
+        """Logits ``[n, 2, 2w+1, 2w+1]`` on the box of half-width ``w`` around cells ``pos [n, 2]``
+        from inputs ``a [n, H, s, s]`` on the box of half-width ``r = w + halo`` (``s = 2r + 1``),
+        zeroing activations beyond the grid's border after every conv (as the dense zero padding)."""
+        s, h = a.shape[-1], self.halo
+        a = a.contiguous(memory_format=torch.channels_last)
+        ingrid = in_grid(pos, s, grid).to(a.dtype)
+        for m in self.net:
+            a = m(a)
+            if isinstance(m, nn.Conv2d):
+                a = a * ingrid  # the dense conv sees zeros beyond the grid border
+        return a[:, :, h : s - h, h : s - h]  # exact on the box of half-width w
+
     def _forward_crop(self, x: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
         n, _, g, _ = x.shape
         w, h = self.window, self.halo
@@ -98,21 +120,31 @@ class DMP(nn.Module):
         crop = xp.flatten(2).gather(2, idx[:, None].expand(-1, x.shape[1], -1))
         if crop.abs().sum() != x.abs().sum():
             raise ValueError(f"DMP crop: inputs must be zero outside the box of half-width {w}")
-        a = crop.view(n, x.shape[1], s, s).contiguous(memory_format=torch.channels_last)
-        ar = torch.arange(s, device=x.device) - r
-        rows = (pos[:, 0, None] + ar >= 0) & (pos[:, 0, None] + ar < g)
-        cols = (pos[:, 1, None] + ar >= 0) & (pos[:, 1, None] + ar < g)
-        ingrid = (rows[:, None, :, None] & cols[:, None, None, :]).to(x.dtype)
-        for m in self.net:
-            a = m(a)
-            if isinstance(m, nn.Conv2d):
-                a = a * ingrid  # the dense conv sees zeros beyond the grid border
-        inner = a[:, :, h : s - h, h : s - h].reshape(n, 2, -1)  # exact: box of half-width w
-        out = a.new_zeros(n, 2, (g + 2 * w) ** 2)
+        inner = self._box_logits(crop.view(n, x.shape[1], s, s), pos, g).reshape(n, 2, -1)
+        out = inner.new_zeros(n, 2, (g + 2 * w) ** 2)
         out = out.scatter(
             2, _box_index(pos, 2 * w + 1, g + 2 * w)[:, None].expand(-1, 2, -1), inner
         )
         return out.view(n, 2, g + 2 * w, g + 2 * w)[:, :, w : w + g, w : w + g]
+
+    def forward_window(self, x: torch.Tensor, pos: torch.Tensor, grid: int) -> torch.Tensor:
+        """Logits ``[n, 2, W, W]`` on each robot's egocentric window from its history windows
+        ``x [n, H, W, W]`` centred on cells ``pos [n, 2]`` of a ``grid x grid`` world.
+
+        Equals the dense forward cropped to the window whenever the dense inputs are zero outside
+        the window's square (what a robot observes): the network runs on the window plus a zero
+        halo, with activations beyond the grid's border zeroed. Memory O(n W^2), never
+        ``[n, H, G, G]``; the window's side sets ``w`` (any odd ``W``).
+        """
+        if x.dim() != 4 or x.shape[1] != self.in_channels or x.shape[-1] != x.shape[-2]:
+            raise ValueError(
+                f"DMP.forward_window expects [n, {self.in_channels}, W, W] history windows, got "
+                f"{tuple(x.shape)}"
+            )
+        if x.shape[-1] % 2 == 0:
+            raise ValueError(f"window side {x.shape[-1]} must be odd (2 w + 1)")
+        h = self.halo
+        return self._box_logits(F.pad(x, (h, h, h, h)), pos.long(), int(grid))
 
     def occupancy(
         self,
@@ -122,6 +154,16 @@ class DMP(nn.Module):
     ) -> torch.Tensor:
         """The planner's input map: occupied probability ``[n, 1, G, G]``, zero outside ``window``."""
         return occupancy_probability(self(x, pos), window)
+
+    def occupancy_window(
+        self, x: torch.Tensor, pos: torch.Tensor, grid: int, mask: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """Occupied probability on egocentric windows ``[n, 1, W, W]`` from history windows
+        ``x [n, H, W, W]`` (:meth:`forward_window`), zero outside bool ``mask`` (``[W, W]``, e.g.
+        the plus window, or ``[n, 1, W, W]``) when given, and zero on cells beyond the grid."""
+        p = torch.softmax(self.forward_window(x, pos, grid), dim=1)[:, OCCUPIED : OCCUPIED + 1]
+        p = p * in_grid(pos.long(), x.shape[-1], int(grid)).to(p.dtype)
+        return p if mask is None else p * mask.to(p.dtype)
 
     def __repr__(self) -> str:
         return (

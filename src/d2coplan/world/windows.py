@@ -95,3 +95,27 @@ def windows_to_maps(
     canvas.scatter_(2, idx.reshape(n, 1, w * w).expand(n, c, w * w), win.reshape(n, c, w * w))
     full = canvas.view(n, c, gp, gp)[:, :, h : h + g, h : h + g]
     return full.reshape(*lead, c, g, g)
+
+
+def windows_union(config: WorldConfig, windows: torch.Tensor, robots: torch.Tensor) -> torch.Tensor:
+    """What a team's windows hold together, on the grid: ``[B, N, *C, W, W]`` and robots long
+    ``[B, N, 2]`` -> ``[B, *C, G, G]``, the max over robots (``any`` for bool windows).
+
+    Windows agree on the cells they share when they are crops of one map, so the max rebuilds that
+    map inside the union of the windows. Memory O(B G^2 + B N W^2), never ``[B, N, G, G]``.
+    """
+    h, g = window_half(config), int(config.grid)
+    b, n = robots.shape[:2]
+    w = windows.shape[-1]
+    lead = windows.shape[2:-2]
+    is_bool = windows.dtype == torch.bool
+    win = windows.view(torch.uint8) if is_bool else windows
+    c = max(1, win[0, 0].numel() // (w * w)) if n else 1
+    win = win.reshape(b, n, c, w * w).transpose(1, 2).reshape(b, c, n * w * w)
+    gp = g + 2 * h
+    ar = torch.arange(w, device=robots.device)
+    idx = (robots[..., 0, None, None] + ar[:, None]) * gp + (robots[..., 1, None, None] + ar)
+    idx = idx.reshape(b, 1, n * w * w).expand(b, c, n * w * w)
+    canvas = win.new_zeros(b, c, gp * gp).scatter_reduce_(2, idx, win, "amax")
+    full = canvas.view(b, c, gp, gp)[:, :, h : h + g, h : h + g].reshape(b, *lead, g, g)
+    return full.bool() if is_bool else full
