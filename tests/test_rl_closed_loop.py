@@ -78,3 +78,17 @@ def test_benchmark_writes_table_and_plot(tmp_path, one_thread):
     text = (tmp_path / "bench" / "closed_loop.md").read_text()
     assert "moving, T=3, covered_once=True" in text
     assert (tmp_path / "bench" / "closed_loop_coverage.png").stat().st_size > 0
+
+
+def test_final_evaluation_states_the_ceiling_of_covered_once(tmp_path, one_thread):
+    """With covered_once on static scenes no planner covers more targets than the scenes hold."""
+    from d2coplan.rl.ppo import train_rl
+
+    ck = tiny_checkpoint(tmp_path / "planner.pt")
+    cfg = tiny_rl_config(ck, covered_once=True, eval_episodes=6, max_steps=8, n_robots=4)
+    ev = train_rl(cfg, tmp_path / "rl")["evaluation"]
+    scenes = sample_scenes(WORLD, 6, 4, torch.Generator().manual_seed(cfg.eval_seed))
+    total = float(scenes.targets.flatten(1).sum(1).double().mean())
+    assert ev["ceiling"]["targets"] == pytest.approx(total)
+    assert all(v <= total for v in ev["mean"].values())
+    assert ev["ceiling"]["ratio"] == pytest.approx(100 * total / ev["mean"]["expert"])

@@ -11,7 +11,9 @@ covered_once: true  # a target counts once per episode (the actor also sees the 
 max_steps: 20  # T: steps per episode
 n_robots: 20  # robots per episode
 init: imitation  # imitation (from checkpoint) | scratch
-checkpoint: null  # planner.pt of python -m d2coplan.train (needed by init=imitation)
+checkpoint: null  # planner.pt of python -m d2coplan.train, or a run dir (needed by init=imitation)
+dmp_checkpoint: null  # moving targets: dmp.pt of a regime run (default: the checkpoint dir's dmp.pt)
+train_dmp: false  # fine-tune the DMP too (false: frozen, its weights stay bit for bit)
 collector:  # TorchRL Collector
   num_envs: 8  # episodes per batch (frames_per_batch = num_envs * max_steps)
   iterations: 60  # PPO iterations (collector batches); ~27 min on this 2-core machine (load 2-11)

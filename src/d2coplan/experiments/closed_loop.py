@@ -11,8 +11,10 @@ coverage. Writes ``closed_loop.md``, ``closed_loop.json`` and ``closed_loop_cove
 
 With ``covered_once`` the Expert plans on ``("privileged", "uncovered_targets")``; DG, Random and
 both D2CoPlans read only ``("agents", ...)`` keys (their windows drop what the team covered; the
-RL actor also sees the covered window). Moving targets reuse the static imitation planner on the
-current window (no map predictor here).
+RL actor also sees the covered window). On moving targets the imitation planner reads the current
+window, or, with ``evaluate.dmp_checkpoint`` (a regime run's ``dmp.pt``, its ``planner.pt`` as
+``planner.checkpoint``), the DMP's prediction on each robot's window; an RL planner fine-tuned
+behind a DMP runs on moving settings only.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ class ClosedLoopOptions:
     covered_once: list[bool] = field(default_factory=lambda: [False, True])
     seed: int = 777
     rl_checkpoint: str | None = None  # rl_planner.pt of python -m d2coplan.rl
+    dmp_checkpoint: str | None = None  # moving settings: the imitation planner reads this DMP
     reference: str = "expert"  # differences are in points of this planner's coverage
     n_boot: int = 2000
 
@@ -146,6 +149,7 @@ def closed_loop_options(node: Any) -> ClosedLoopOptions:
 
 
 def _learned(cfg: Any, world: WorldConfig, opts: ClosedLoopOptions, cov: bool) -> dict[str, Any]:
+    from ..regimes.run import load_dmp
     from ..rl.actor import GreedyPolicy, imitation_net
     from ..rl.ppo import load_imitation, load_rl_planner
 
@@ -153,10 +157,17 @@ def _learned(cfg: Any, world: WorldConfig, opts: ClosedLoopOptions, cov: bool) -
     path = cfg.planner.get("checkpoint") if "planner" in cfg else None
     if "imitation" in opts.planners and path:
         model = load_imitation(resolve_path(path), world)
-        out["imitation"] = GreedyPolicy(imitation_net(model, world, cov), cov)
+        use_dmp = world.moving and opts.dmp_checkpoint
+        dmp = load_dmp(resolve_path(opts.dmp_checkpoint)) if use_dmp else None
+        out["imitation"] = GreedyPolicy(imitation_net(model, world, cov, dmp=dmp), cov)
     if "rl" in opts.planners and opts.rl_checkpoint:
         net, _ = load_rl_planner(resolve_path(opts.rl_checkpoint))
-        out["rl"] = GreedyPolicy(net, cov)
+        if net.dmp is None or world.moving:
+            out["rl"] = GreedyPolicy(net, cov)
+        else:
+            print(
+                f"rl: {opts.rl_checkpoint} was fine-tuned behind a DMP; skipped on static targets"
+            )
     return out
 
 

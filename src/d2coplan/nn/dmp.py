@@ -77,6 +77,28 @@ class DMP(nn.Module):
         self.net = nn.Sequential(*layers)
         self.reset_parameters()
 
+    SPEC_KEYS = ("in_channels", "channels", "kernel_size", "window")
+
+    @property
+    def spec(self) -> dict:
+        """Plain data that rebuilds this DMP (:meth:`from_spec`), for checkpoints."""
+        return {
+            "in_channels": self.in_channels,
+            "channels": list(self.channels),
+            "kernel_size": self.kernel_size,
+            "window": self.window,
+        }
+
+    @classmethod
+    def from_spec(cls, spec: object, source: str = "spec") -> DMP:
+        """A fresh DMP from :attr:`spec` data; raises naming ``source`` unless it has exactly the
+        spec's keys."""
+        if not isinstance(spec, dict) or set(spec) != set(cls.SPEC_KEYS):
+            raise ValueError(
+                f"{source} has no valid DMP spec (expected keys {sorted(cls.SPEC_KEYS)})"
+            )
+        return cls(**spec)
+
     def reset_parameters(self) -> None:
         """Xavier-normal weights, zero biases (as the planner's initialisation)."""
         for m in self.net:

@@ -81,12 +81,7 @@ def make_context(
 def save_trained(ctx: RegimeContext, trained: Trained) -> dict[str, str]:
     """``dmp.pt`` and ``planner.pt`` in the output dir, in the one checkpoint format."""
     d = trained.dmp
-    spec = {
-        "in_channels": d.in_channels,
-        "channels": list(d.channels),
-        "kernel_size": d.kernel_size,
-        "window": d.window,
-    }
+    spec = d.spec
     world = ctx.world.to_dict()
     dmp_path = ctx.output_dir / DMP_FILE
     state = {k: v.detach().cpu() for k, v in d.state_dict().items()}
@@ -100,11 +95,7 @@ def save_trained(ctx: RegimeContext, trained: Trained) -> dict[str, str]:
 def load_dmp(path: str | Path) -> DMP:
     """A DMP saved by :func:`save_trained` (checksummed; always a :class:`~d2coplan.nn.DMP`)."""
     ck = read_checkpoint(path, "dmp")
-    spec = ck["spec"]
-    keys = {"in_channels", "channels", "kernel_size", "window"}
-    if not isinstance(spec, dict) or set(spec) != keys:
-        raise ValueError(f"checkpoint {path} has no valid DMP spec (expected keys {sorted(keys)})")
-    dmp = DMP(**spec)
+    dmp = DMP.from_spec(ck["spec"], source=f"checkpoint {path}")
     dmp.load_state_dict(ck["state"])
     return dmp
 

@@ -32,11 +32,16 @@ def main(cfg: DictConfig) -> float:
         raise TypeError(f"expected the rl config (conf/rl.yaml), got {type(run).__name__}")
     if run.checkpoint:
         run.checkpoint = str(resolve_path(run.checkpoint))
+    if run.dmp_checkpoint:
+        run.dmp_checkpoint = str(resolve_path(run.dmp_checkpoint))
     out = Path(HydraConfig.get().runtime.output_dir)
     metrics = train_rl(run, out)
     ev = metrics.get("evaluation") or {}
     for name, v in ev.get("mean", {}).items():
         print(f"{name}: {v:.1f} ({ev.get('ratio', {}).get(name, float('nan')):.1f} % of expert)")
+    if "ceiling" in ev:  # covered_once on static targets: no planner covers more
+        c = ev["ceiling"]
+        print(f"every target covered: {c['targets']:.1f} ({c['ratio']:.1f} % of expert)")
     for name, d in ev.get("diff", {}).items():
         print(f"rl - {name}: {d['mean']:+.2f} [{d['low']:+.2f}, {d['high']:+.2f}] expert points")
     print(f"metrics: {out / METRICS}", flush=True)

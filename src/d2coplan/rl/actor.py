@@ -10,6 +10,11 @@
   :class:`~d2coplan.envs.D2CoPlanPolicy`), channel 1 the covered window itself. The first
   convolution gets that channel with zero weights (:func:`widen_model`), so at init the actor's
   logits -- and its greedy actions -- are the imitation planner's.
+* For moving targets :class:`D2CoPlanNet` may hold a DMP (a regime run's ``dmp.pt`` + ``planner.pt``
+  pair): it then reads ``("agents", "window_history")``, the DMP predicts each robot's next-step
+  occupancy on its window (:meth:`~d2coplan.nn.dmp.DMP.occupancy_window`, masked to the plus
+  window) and that is channel 0 (minus what the team covered, with ``covered_once``): at init the
+  regime's DMP -> planner chain on what each robot observes.
 * :func:`make_critic`: per-robot features (pooled windows, position, time) into TorchRL's
   :class:`~torchrl.modules.MultiAgentMLP`, ``centralized=True`` (MAPPO) or per robot (IPPO).
 """
@@ -29,6 +34,7 @@ from ..nn.model import D2CoPlan
 from ..world import WorldConfig, to_edge_index
 
 WINDOW_KEY = ("agents", "window")
+HISTORY_KEY = ("agents", "window_history")
 COVERED_KEY = ("agents", "covered_window")
 POSITION_KEY = ("agents", "position")
 SHIFT_KEY = ("agents", "graph_shift")
@@ -92,9 +98,21 @@ class D2CoPlanNet(nn.Module):
     ``position`` float ``[..., N, 2]``, ``graph_shift`` float ``[..., N, N]`` -> float
     ``[..., N, A]``. The network's channel 0 is ``window & ~covered`` (the imitation planner's
     input); with ``covered_channel`` channel 1 is ``covered`` (zeros when no covered window is given).
+
+    With a ``dmp`` (moving targets; ``world`` needed) ``window`` is the history
+    ``("agents", "window_history")`` ``[..., N, H, W, W]`` of target counts, and channel 0 is the
+    DMP's next-step occupancy probability on the plus window, zero where the team already covered.
+    ``train_dmp=False`` freezes the DMP (its weights stay bit for bit).
     """
 
-    def __init__(self, model: D2CoPlan, covered_channel: bool) -> None:
+    def __init__(
+        self,
+        model: D2CoPlan,
+        covered_channel: bool,
+        dmp: nn.Module | None = None,
+        world: WorldConfig | None = None,
+        train_dmp: bool = False,
+    ) -> None:
         super().__init__()
         want = 2 if covered_channel else 1
         if int(model.in_channels) != want:
@@ -104,6 +122,21 @@ class D2CoPlanNet(nn.Module):
             )
         self.model = no_dropout(model)
         self.covered_channel = bool(covered_channel)
+        self.dmp, self.grid = dmp, None
+        if dmp is not None:
+            if world is None or not world.moving:
+                raise ValueError("a DMP reads target histories: it needs a world with moving=true")
+            if int(dmp.in_channels) != int(world.history):
+                raise ValueError(
+                    f"the DMP reads {dmp.in_channels} history channels but world.history="
+                    f"{world.history}"
+                )
+            from ..world.windows import plus_mask
+
+            self.grid = int(world.grid)
+            self.register_buffer("plus", plus_mask(world), persistent=False)
+            dmp.requires_grad_(bool(train_dmp))
+        self.train_dmp = bool(train_dmp)
 
     def forward(
         self,
@@ -114,15 +147,20 @@ class D2CoPlanNet(nn.Module):
     ) -> torch.Tensor:
         """Logits float ``[..., N, A]`` (see the class docstring for the inputs' shapes)."""
         lead, n, w = position.shape[:-2], position.shape[-2], window.shape[-1]
-        win = window.reshape(-1, n, w, w).bool()
-        m = win.shape[0]
-        chans = [win]
+        m = position[..., 0, 0].numel()
+        if self.dmp is None:
+            now = window.reshape(m, n, w, w).bool()
+        else:
+            hist = window.reshape(m * n, -1, w, w).float()
+            cells = position.reshape(m * n, 2).round().long()
+            now = self.dmp.occupancy_window(hist, cells, self.grid, self.plus).view(m, n, w, w)
+        chans = [now]
         if covered is not None:
-            cov = covered.reshape(-1, n, w, w).bool()
-            chans[0] = win & ~cov
+            cov = covered.reshape(m, n, w, w).bool()
+            chans[0] = now & ~cov if now.dtype == torch.bool else now * ~cov
         if self.covered_channel:
-            chans.append(cov if covered is not None else torch.zeros_like(win))
-        x = torch.stack(chans, dim=2).reshape(m * n, len(chans), w, w).float()
+            chans.append(cov if covered is not None else torch.zeros_like(now, dtype=torch.bool))
+        x = torch.stack([c.float() for c in chans], dim=2).reshape(m * n, len(chans), w, w)
         edge_index, edge_weight = to_edge_index(graph_shift.reshape(m, n, n))
         batch = SimpleNamespace(
             local_window=x,
@@ -133,9 +171,10 @@ class D2CoPlanNet(nn.Module):
         return self.model(batch).view(*lead, n, -1)
 
 
-def actor_in_keys(covered_once: bool) -> list[Any]:
-    """The env keys the actor reads, in :meth:`D2CoPlanNet.forward`'s argument order."""
-    keys: list[Any] = [WINDOW_KEY, POSITION_KEY, SHIFT_KEY]
+def actor_in_keys(covered_once: bool, history: bool = False) -> list[Any]:
+    """The env keys the actor reads, in :meth:`D2CoPlanNet.forward`'s argument order
+    (``window_history`` instead of ``window`` for a net with a DMP)."""
+    keys: list[Any] = [HISTORY_KEY if history else WINDOW_KEY, POSITION_KEY, SHIFT_KEY]
     return [*keys, COVERED_KEY] if covered_once else keys
 
 
@@ -148,7 +187,8 @@ def make_actor(net: D2CoPlanNet, covered_once: bool) -> Any:
     """
     from torchrl.modules import ProbabilisticActor
 
-    module = TensorDictModule(net, in_keys=actor_in_keys(covered_once), out_keys=[LOGITS_KEY])
+    keys = actor_in_keys(covered_once, net.dmp is not None)
+    module = TensorDictModule(net, in_keys=keys, out_keys=[LOGITS_KEY])
     return ProbabilisticActor(
         module,
         in_keys={"logits": LOGITS_KEY},
@@ -169,7 +209,7 @@ class GreedyPolicy(TensorDictModuleBase):
     def __init__(self, net: D2CoPlanNet, covered_once: bool) -> None:
         super().__init__()
         self.net, self.covered_once = net, bool(covered_once)
-        self.in_keys = actor_in_keys(covered_once)
+        self.in_keys = actor_in_keys(covered_once, net.dmp is not None)
         self.out_keys = [ACTION_KEY, LOGITS_KEY]
 
     @torch.no_grad()
@@ -256,10 +296,16 @@ def make_critic(
 
 
 def imitation_net(
-    model: D2CoPlan | None, world: WorldConfig, covered_once: bool, seed: int = 0
+    model: D2CoPlan | None,
+    world: WorldConfig,
+    covered_once: bool,
+    seed: int = 0,
+    dmp: nn.Module | None = None,
+    train_dmp: bool = False,
 ) -> D2CoPlanNet:
     """The actor's network: ``model`` (an imitation D2CoPlan, widened for the covered channel)
-    or, with ``model=None``, a fresh crop-encoder D2CoPlan (``init=scratch``) seeded by ``seed``."""
+    or, with ``model=None``, a fresh crop-encoder D2CoPlan (``init=scratch``) seeded by ``seed``;
+    behind a copy of ``dmp`` when given (moving targets: a regime run's DMP + planner pair)."""
     if model is None:
         import functools
 
@@ -282,4 +328,8 @@ def imitation_net(
     channel = covered_once and has_first_conv(model)
     if channel:
         model = widen_model(model)
-    return D2CoPlanNet(model, channel)
+    if dmp is not None:
+        import copy
+
+        dmp = copy.deepcopy(dmp).eval()
+    return D2CoPlanNet(model, channel, dmp=dmp, world=world, train_dmp=train_dmp)

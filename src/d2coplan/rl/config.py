@@ -63,7 +63,9 @@ class RLConfig:
     max_steps: int = 20  # T: episode length
     n_robots: int = 20
     init: str = "imitation"  # imitation (from checkpoint) | scratch
-    checkpoint: str | None = None  # planner.pt of python -m d2coplan.train (init=imitation)
+    checkpoint: str | None = None  # planner.pt of python -m d2coplan.train, or its run dir
+    dmp_checkpoint: str | None = None  # moving targets: dmp.pt (default: the run dir's dmp.pt)
+    train_dmp: bool = False  # fine-tune the DMP too (false: its weights stay bit for bit)
     collector: CollectorConfig = field(default_factory=CollectorConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     eval_episodes: int = 48  # greedy evaluation episodes at the end (same seeds for every planner)

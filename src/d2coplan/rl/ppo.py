@@ -30,18 +30,23 @@ import torch
 
 from ..io import atomic_write_text
 from ..nn.checkpoint import read_checkpoint, write_checkpoint
-from ..nn.model import D2CoPlan
 from ..progress import progress
+from ..regimes.run import load_dmp
 from ..world import WorldConfig
 from .actor import (
     ACTION_KEY,
     LOG_PROB_KEY,
     VALUE_KEY,
-    D2CoPlanNet,
     GreedyPolicy,
     imitation_net,
     make_actor,
     make_critic,
+)
+from .checkpoints import (  # noqa: F401  (re-exported: ppo's public names)
+    imitation_files,
+    load_imitation,
+    load_rl_planner,
+    save_rl_planner,
 )
 from .config import RLConfig
 
@@ -93,29 +98,6 @@ def team_coverage(episode_reward: torch.Tensor, reward: str) -> torch.Tensor:
     return r[..., 0] if reward == "team" else r.sum(-1)
 
 
-def load_imitation(path: str | Path, world: WorldConfig) -> D2CoPlan:
-    """The imitation D2CoPlan of a ``planner.pt`` (world fields checked like the planner loader)."""
-    from ..planners.learned import LearnedPlanner
-
-    return LearnedPlanner.from_checkpoint(path, world_config=world).model
-
-
-def load_rl_planner(path: str | Path) -> tuple[D2CoPlanNet, dict]:
-    """``(D2CoPlanNet, extra)`` of an ``rl_planner.pt`` (extra holds ``covered_once``, world...)."""
-    ck = read_checkpoint(path, "rl_planner")
-    model = D2CoPlan.from_spec(ck["spec"])
-    model.load_state_dict(ck["state"])
-    net = D2CoPlanNet(model.eval(), bool(ck["extra"]["covered_channel"]))
-    return net.eval(), ck["extra"]
-
-
-def save_rl_planner(path: Path, net: D2CoPlanNet, extra: dict) -> Path:
-    """Write the actor's network as an ``rl_planner`` checkpoint."""
-    state = {k: v.detach().cpu() for k, v in net.model.state_dict().items()}
-    extra = {**extra, "covered_channel": net.covered_channel}
-    return write_checkpoint(path, "rl_planner", state, net.model.spec, extra)
-
-
 @torch.no_grad()
 def greedy_coverage(
     cfg: RLConfig, world: WorldConfig, policy: Any, episodes: int, seed: int
@@ -159,8 +141,14 @@ def train_rl(cfg: RLConfig, out_dir: str | Path) -> dict[str, Any]:
     if cfg.threads:
         torch.set_num_threads(int(cfg.threads))
     world = world_config(cfg.world)
-    imit = load_imitation(cfg.checkpoint, world) if cfg.init == "imitation" else None
-    net = imitation_net(imit, world, cfg.covered_once, seed=cfg.seed)
+    planner_file, dmp_file = imitation_files(
+        cfg.checkpoint if cfg.init == "imitation" else None, cfg.dmp_checkpoint, world
+    )
+    imit = load_imitation(planner_file, world) if planner_file is not None else None
+    dmp = load_dmp(dmp_file) if dmp_file is not None else None
+    net = imitation_net(
+        imit, world, cfg.covered_once, seed=cfg.seed, dmp=dmp, train_dmp=cfg.train_dmp
+    )
     torch.manual_seed(cfg.seed)
     actor = make_actor(net, cfg.covered_once)
     critic = make_critic(
@@ -189,7 +177,7 @@ def train_rl(cfg: RLConfig, out_dir: str | Path) -> dict[str, Any]:
     loss.make_value_estimator(ValueEstimators.GAE, gamma=p.gamma, lmbda=p.lmbda)
     optim = torch.optim.Adam(
         [
-            {"params": list(actor.parameters()), "lr": p.lr},
+            {"params": [q for q in actor.parameters() if q.requires_grad], "lr": p.lr},
             {"params": list(critic.parameters()), "lr": p.critic_lr},
         ]
     )
@@ -209,6 +197,8 @@ def train_rl(cfg: RLConfig, out_dir: str | Path) -> dict[str, Any]:
         "max_steps": cfg.max_steps,
         "n_robots": cfg.n_robots,
         "init": cfg.init,
+        "dmp": dmp_file is not None,
+        "train_dmp": cfg.train_dmp,
         "seed": cfg.seed,
         "ppo": dataclasses.asdict(p),
         "num_envs": cfg.collector.num_envs,
@@ -321,7 +311,7 @@ def train_rl(cfg: RLConfig, out_dir: str | Path) -> dict[str, Any]:
     if stop == iters and cfg.eval_episodes > 0:
         from .report import final_evaluation
 
-        metrics["evaluation"] = final_evaluation(cfg, world, net, imit)
+        metrics["evaluation"] = final_evaluation(cfg, world, net, imit, dmp)
     metrics["wall_s"] = time.perf_counter() - t0
     atomic_write_text(json.dumps(metrics, indent=2, default=str) + "\n", out / METRICS)
     from .report import learning_curve

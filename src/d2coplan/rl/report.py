@@ -5,6 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import torch
+from torch import nn
+
 from ..nn.model import D2CoPlan
 from ..world import WorldConfig
 from .actor import D2CoPlanNet, GreedyPolicy, imitation_net
@@ -12,22 +15,43 @@ from .config import RLConfig
 
 
 def final_evaluation(
-    cfg: RLConfig, world: WorldConfig, net: D2CoPlanNet, imit: D2CoPlan | None
+    cfg: RLConfig,
+    world: WorldConfig,
+    net: D2CoPlanNet,
+    imit: D2CoPlan | None,
+    dmp: nn.Module | None = None,
 ) -> dict[str, Any]:
-    """Greedy RL vs imitation, DG and Expert (per step) on the same seeded episodes, paired."""
+    """Greedy RL vs imitation (behind ``dmp`` when given), DG and Expert (per step) on the same
+    seeded episodes, paired."""
     from ..experiments.closed_loop import baseline_policies, compare
     from .ppo import greedy_coverage
 
     pols = baseline_policies(world, cfg.covered_once, ["expert", "dg"], seed=cfg.seed)
     if imit is not None:
         pols["imitation"] = GreedyPolicy(
-            imitation_net(imit, world, cfg.covered_once), cfg.covered_once
+            imitation_net(imit, world, cfg.covered_once, dmp=dmp), cfg.covered_once
         )
     pols["rl"] = GreedyPolicy(net, cfg.covered_once)
     per = {
         k: greedy_coverage(cfg, world, v, cfg.eval_episodes, cfg.eval_seed) for k, v in pols.items()
     }
-    return compare(per, "rl", [k for k in per if k != "rl"])
+    out = compare(per, "rl", [k for k in per if k != "rl"])
+    if cfg.covered_once and not world.moving:
+        total = episode_targets(cfg, world, cfg.eval_episodes, cfg.eval_seed).mean()
+        ratio = 100.0 * float(total) / max(out["mean"]["expert"], 1e-9)
+        out["ceiling"] = {"targets": float(total), "ratio": ratio}
+    return out
+
+
+def episode_targets(cfg: RLConfig, world: WorldConfig, episodes: int, seed: int) -> torch.Tensor:
+    """Targets per evaluation episode (static scenes: with ``covered_once`` no planner covers
+    more): float64 ``[E]``, on the episodes of :func:`~d2coplan.rl.ppo.greedy_coverage`."""
+    from ..envs import TARGETS_KEY
+    from .ppo import make_env
+
+    env = make_env(cfg, world, episodes, seed, 1.0)
+    env.set_seed(seed)
+    return env.reset()[TARGETS_KEY].flatten(1).sum(1).double()
 
 
 def learning_curve(path: Path, history: list[dict], evaluation: dict | None) -> Path:

@@ -12,5 +12,6 @@ moving: [false, true]  # static and moving targets
 covered_once: [false, true]  # true: a target counts once per episode
 seed: 777  # seed of the episodes
 rl_checkpoint: null  # rl_planner.pt of python -m d2coplan.rl
+dmp_checkpoint: null  # moving settings: the imitation planner reads this DMP (a regime run's dmp.pt)
 reference: expert  # differences are reported in points of this planner's coverage
 n_boot: 2000  # bootstrap resamples

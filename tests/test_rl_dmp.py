@@ -1,0 +1,133 @@
+"""RL behind a regime run's DMP: the actor starts as the DMP -> planner chain, the DMP stays frozen."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+from torch import nn
+from torchrl.envs.utils import check_env_specs
+
+from d2coplan.data.moving import episodes_to_batch
+from d2coplan.envs import CoverageEnv
+from d2coplan.nn.checkpoint import save_checkpoint, write_checkpoint
+from d2coplan.nn.dmp import DMP, DMPPlanner
+from d2coplan.rl.actor import GreedyPolicy, imitation_net
+from d2coplan.rl.ppo import PLANNER, imitation_files, load_rl_planner, make_env, train_rl
+from d2coplan.world import local_map_masks, to_edge_index
+from d2coplan.world.motion import sample_episodes
+from d2coplan.world.windows import window_half, windows_to_maps
+from rl_helpers import WORLD, tiny_model, tiny_rl_config
+
+MOVING = dataclasses.replace(WORLD, moving=True)
+
+
+def tiny_dmp(seed: int = 0) -> DMP:
+    """A cropped DMP with spread-out weights and biases (so that wrong crops would show)."""
+    torch.manual_seed(seed)
+    dmp = DMP(in_channels=MOVING.history, window=window_half(MOVING))
+    for p in dmp.parameters():
+        nn.init.normal_(p, std=0.4)
+    return dmp.eval()
+
+
+def regime_run(path, seed: int = 0):
+    """A directory laid out like a regime run's: ``planner.pt`` and ``dmp.pt``."""
+    path.mkdir(parents=True, exist_ok=True)
+    world = {"world": MOVING.to_dict()}
+    save_checkpoint(path / "planner.pt", tiny_model(seed), extra=world)
+    dmp = tiny_dmp(seed)
+    write_checkpoint(path / "dmp.pt", "dmp", dmp.state_dict(), dmp.spec, world)
+    return path
+
+
+def test_actor_at_reset_is_the_regime_chain_on_the_same_episodes(one_thread):
+    """At reset every robot's history is an episode sample's: the actor's logits are those of the
+    regime's DMPPlanner on the dataset batch of the same episodes."""
+    model, dmp = tiny_model(), tiny_dmp()
+    env = CoverageEnv(num_envs=3, n_robots=5, world=MOVING, seed=4)
+    td = env.reset()
+    greedy = GreedyPolicy(imitation_net(model, MOVING, False, dmp=dmp), False)
+    got = greedy(td.clone())["agents", "logits"].reshape(15, -1)
+    ep = sample_episodes(MOVING, 3, 5, torch.Generator().manual_seed(4))
+    want = DMPPlanner(dmp, model)(episodes_to_batch(MOVING, ep))
+    torch.testing.assert_close(got, want, atol=1e-5, rtol=1e-5)
+    assert len(set(want.argmax(-1).tolist())) > 1  # not a constant policy
+
+
+@pytest.mark.parametrize("covered_once", [False, True])
+def test_actor_in_closed_loop_equals_the_dense_chain(covered_once, one_thread):
+    """Over a rollout (robots moving, at borders, covered cells filling), the windowed chain equals
+    a second path: history windows written back to full maps, the dense DMP, then the planner on
+    the probability maps with the covered cells removed."""
+    model, dmp = tiny_model(), tiny_dmp()
+    net = imitation_net(model, MOVING, covered_once, dmp=dmp)
+    env = CoverageEnv(
+        num_envs=4, n_robots=5, world=MOVING, max_steps=5, covered_once=covered_once, seed=2
+    )
+    td = env.rollout(5, GreedyPolicy(net, covered_once)).reshape(-1)  # [20] decisions
+    got = td["agents", "logits"].reshape(100, -1)
+    pos = td["agents", "position"].long()  # [20, 5, 2]
+    hist = windows_to_maps(MOVING, td["agents", "window_history"].float(), pos)
+    g = MOVING.grid
+    prob = dmp.occupancy(
+        hist.reshape(100, -1, g, g), local_map_masks(MOVING, pos).reshape(100, g, g)
+    )
+    if covered_once:
+        cov = windows_to_maps(MOVING, td["agents", "covered_window"][:, :, None].float(), pos)
+        prob = prob * (cov.reshape(prob.shape) == 0)
+        assert cov.any()
+    from torch_geometric.data import Batch
+
+    edge_index, edge_weight = to_edge_index(td["agents", "graph_shift"])
+    batch = Batch(x=prob, pos=pos.reshape(100, 2).float(), edge_index=edge_index)
+    batch.edge_weight = edge_weight
+    if covered_once:  # the widened net's extra (covered) channel has zero weights at init
+        batch.x = torch.cat([prob, cov.reshape(prob.shape)], 1)
+    want = net.model(batch)
+    torch.testing.assert_close(got, want, atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.parametrize("train_dmp", [False, True])
+def test_ppo_behind_the_dmp_keeps_it_frozen_bit_for_bit(tmp_path, train_dmp, one_thread):
+    run = regime_run(tmp_path / "regime")
+    cfg = tiny_rl_config(run, world=MOVING.to_dict(), covered_once=True, train_dmp=train_dmp)
+    check_env_specs(make_env(cfg, MOVING, 2, 0, 0.1))
+    train_rl(cfg, tmp_path / "rl")
+    net, extra = load_rl_planner(tmp_path / "rl" / PLANNER)
+    assert extra["dmp_spec"] == tiny_dmp().spec and net.dmp is not None
+    before, after = tiny_dmp().state_dict(), net.dmp.state_dict()
+    same = all(torch.equal(before[k], after[k]) for k in before)
+    assert same != train_dmp  # frozen: unchanged bit for bit; train_dmp: it learned
+    old, new = tiny_model().state_dict(), net.model.state_dict()
+    assert any(not torch.equal(old[k], new[k]) for k in old if new[k].shape == old[k].shape)
+
+
+def test_dmp_files_are_checked_before_any_work(tmp_path):
+    run = regime_run(tmp_path / "regime")
+    assert imitation_files(run, None, MOVING) == (run / "planner.pt", run / "dmp.pt")
+    assert imitation_files(run, None, WORLD) == (run / "planner.pt", None)  # static: no DMP
+    with pytest.raises(ValueError, match="moving=true"):
+        imitation_files(run / "planner.pt", run / "dmp.pt", WORLD)
+    with pytest.raises(FileNotFoundError, match="dmp_checkpoint="):
+        imitation_files(run, tmp_path / "nope.pt", MOVING)
+    with pytest.raises(ValueError, match="history"):
+        imitation_net(tiny_model(), dataclasses.replace(MOVING, history=2), False, dmp=tiny_dmp())
+
+
+def test_closed_loop_runs_the_imitation_planner_behind_the_dmp_on_moving_settings(tmp_path):
+    from omegaconf import OmegaConf
+
+    from d2coplan.experiments.closed_loop import _learned, closed_loop_options
+
+    run = regime_run(tmp_path / "regime")
+    cfg = OmegaConf.create({"planner": {"checkpoint": str(run / "planner.pt")}})
+    opts = closed_loop_options({"planners": ["imitation"], "dmp_checkpoint": str(run / "dmp.pt")})
+    moving = _learned(cfg, MOVING, opts, False)["imitation"]
+    static = _learned(cfg, WORLD, opts, False)["imitation"]
+    assert moving.net.dmp is not None and static.net.dmp is None
+    env = CoverageEnv(num_envs=2, n_robots=5, world=MOVING, seed=1)
+    td = env.reset()
+    want = GreedyPolicy(imitation_net(tiny_model(), MOVING, False, dmp=tiny_dmp()), False)
+    assert torch.equal(moving(td.clone())["agents", "logits"], want(td.clone())["agents", "logits"])
