@@ -131,3 +131,34 @@ def test_closed_loop_runs_the_imitation_planner_behind_the_dmp_on_moving_setting
     td = env.reset()
     want = GreedyPolicy(imitation_net(tiny_model(), MOVING, False, dmp=tiny_dmp()), False)
     assert torch.equal(moving(td.clone())["agents", "logits"], want(td.clone())["agents", "logits"])
+
+
+def test_closed_loop_from_the_command_line_config(tmp_path, one_thread):
+    """``python -m d2coplan.evaluate experiment=closed_loop`` with the typed config: the imitation
+    planner from planner.checkpoint, behind evaluate.dmp_checkpoint on moving settings."""
+    from d2coplan.evaluate import run as evaluate
+    from d2coplan.hydra_config import compose
+
+    run = regime_run(tmp_path / "regime")
+    world = [f"world.{k}={getattr(WORLD, k)}" for k in ("grid", "step", "sensing_range")]
+    cfg = compose(
+        [
+            "experiment=closed_loop",
+            *world,
+            f"world.comm_range={WORLD.comm_range}",
+            f"planner.checkpoint={run / 'planner.pt'}",
+            f"evaluate.dmp_checkpoint={run / 'dmp.pt'}",
+            "evaluate.planners=[dg,imitation]",
+            "evaluate.episodes=3",
+            "evaluate.n_robots=4",
+            "evaluate.steps=[2]",
+            "evaluate.covered_once=[false]",
+            "evaluate.n_boot=20",
+        ]
+    )
+    out = evaluate(cfg, tmp_path / "out")
+    assert [r["setting"] for r in out["results"]] == [
+        "static, T=2, covered_once=False",
+        "moving, T=2, covered_once=False",
+    ]
+    assert all(set(r["mean"]) == {"dg", "imitation"} for r in out["results"])

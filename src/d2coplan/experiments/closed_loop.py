@@ -154,7 +154,7 @@ def _learned(cfg: Any, world: WorldConfig, opts: ClosedLoopOptions, cov: bool) -
     from ..rl.ppo import load_imitation, load_rl_planner
 
     out: dict[str, Any] = {}
-    path = cfg.planner.get("checkpoint") if "planner" in cfg else None
+    path = getattr(getattr(cfg, "planner", None), "checkpoint", None)  # typed Config or mapping
     if "imitation" in opts.planners and path:
         model = load_imitation(resolve_path(path), world)
         use_dmp = world.moving and opts.dmp_checkpoint
