@@ -303,18 +303,22 @@ def plot(series: dict[str, dict[str, dict]], path: Path, note: str = "") -> None
 
     fig = Figure(figsize=(13, 8.5), layout="constrained")
     fig.suptitle(
-        f"benchmarks/scale.py: one scene per call, dashed = dense/sequential baselines{note}"
+        f"benchmarks/scale.py: one scene per call, dashed = the dense/sequential baseline of the "
+        f"stage of the same colour{note}"
     )
     axes = fig.subplots(2, len(series), squeeze=False)
+    palette = {stage: f"C{i}" for i, stage in enumerate((*STAGES, "graph"))}
+    palette |= {base: palette[new] for new, base in BASELINES.items()}  # a baseline: its stage's
     for j, (title, res) in enumerate(series.items()):
         for stage, pts in res.items():
             if not pts:
                 continue
             ns = sorted(pts)
             style = "--" if stage in BASELINES.values() else "-"
-            axes[0][j].loglog(ns, [pts[n][0] for n in ns], style, marker="o", label=stage)
+            kw = {"marker": "o", "label": stage, "color": palette.get(stage)}
+            axes[0][j].loglog(ns, [pts[n][0] for n in ns], style, **kw)
             mem = [max(pts[n][1], 1) / 2**20 for n in ns]
-            axes[1][j].loglog(ns, mem, style, marker="o", label=stage)
+            axes[1][j].loglog(ns, mem, style, **kw)
         axes[0][j].set_title(title)
         axes[0][j].set_ylabel("best wall time per call (s)")
         axes[1][j].set_ylabel("peak RSS growth (MiB)")
