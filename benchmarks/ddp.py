@@ -1,11 +1,13 @@
 """Data-parallel training on this machine: 2 ranks x 1 thread against 1 rank x 2 threads.
 
-Both runs train the default planner (crop encoder, the paper's world) on the same cached scenes
-with the same effective batch: one rank with batch ``2B`` against two DDP ranks (gloo) with ``B``
+Both runs train the default planner (the default recipe, the paper's world) on the same data
+(the same cached validation and test scenes; fresh training scenes per epoch, each rank labelling
+its part) with the same effective batch: one rank with batch ``2B`` against two DDP ranks (gloo) with ``B``
 each, started the way a user starts them (``python -m d2coplan.train`` and ``torchrun``). The
 dataset is generated first, outside the timing; then the two configurations alternate for
-``--rounds`` rounds. Printed: training robot-samples/s of each (best round; train scenes x robots
-x epochs / summed epoch time, read from ``last.pt``), their ratio (target >= 0.9), and both runs'
+``--rounds`` rounds. Printed: training robot-samples/s of each (best round; scenes trained on per
+epoch -- the fresh scenes of ``data.fresh_per_epoch``, labelled inside the epoch, else the train
+split -- x robots x epochs / summed epoch time, read from ``last.pt``), their ratio (target >= 0.9), and both runs'
 final test accuracy on the same test scenes (target: within 0.01; a rerun with the same seed is
 bit-identical, so rounds only repeat the timing). 1 rank x 1 thread runs too, as the reference
 of DDP's scaling efficiency (2 ranks x 1 thread / twice 1 rank x 1 thread), which contention
@@ -64,7 +66,8 @@ def train(ranks: int, threads: int, batch: int, common: list[str], out: Path) ->
     history = read_checkpoint(out / "last.pt", "train_state")["state"]["history"]
     scale = metrics["scale"]
     seconds = sum(h["epoch_s"] for h in history)
-    metrics["samples_per_s"] = scale["n_train"] * scale["n_robots"] * len(history) / seconds
+    scenes = scale.get("fresh_scenes_per_epoch") or scale["n_train"]  # trained on per epoch
+    metrics["samples_per_s"] = scenes * scale["n_robots"] * len(history) / seconds
     metrics["process_wall_s"] = time.perf_counter() - t0
     return metrics
 

@@ -33,6 +33,15 @@ def test_shards_are_equal_disjoint_and_deterministic():
         distributed.shard(torch.arange(3), Dist(rank=0, world_size=4))
 
 
+def test_spread_parts_cover_the_split_once():
+    index = torch.arange(50, 73)  # 23 validation scenes over 3 ranks: 8, 8, 7
+    parts = [distributed.spread(index, Dist(rank=r, world_size=3)) for r in range(3)]
+    assert [len(p) for p in parts] == [8, 8, 7]
+    assert sorted(torch.cat(parts).tolist()) == index.tolist()  # every scene, exactly once
+    assert torch.equal(distributed.spread(index, Dist()), index)
+    assert distributed.all_sum([1.5, 2.0], Dist()) == [1.5, 2.0]  # one rank: as is
+
+
 def test_without_torchrun_everything_is_one_rank(monkeypatch):
     for key in ("RANK", "WORLD_SIZE", "LOCAL_RANK"):
         monkeypatch.delenv(key, raising=False)
@@ -117,6 +126,32 @@ def _run(args: list[str], cwd: Path, ranks: int | None) -> subprocess.CompletedP
     )
 
 
+def _val_loss(run: Path, overrides: list[str]) -> float:
+    """The validation loss of ``run``'s best.pt on the whole validation split, in this process."""
+    from d2coplan.hydra_config import compose_config, world_config
+    from d2coplan.pipeline import build_model, load_dataset
+    from d2coplan.training.losses import planner_loss
+
+    cfg = compose_config(overrides)
+    world = world_config(cfg.world)
+    dataset, _, hit = load_dataset(cfg.data, world, progress=False)
+    assert hit  # the scenes the run trained on
+    val_idx = dataset.split("val")
+    if cfg.train.val_scenes is not None:
+        val_idx = val_idx[: cfg.train.val_scenes]
+    if cfg.train.loss == "regret":
+        dataset = dataset.with_gains()
+    model = build_model(cfg.planner, world)
+    model.load_state_dict(read_checkpoint(run / "best.pt")["state"]["model"])
+    model.eval()
+    loss_fn, total, n = planner_loss(model, cfg.train), 0.0, 0
+    with torch.no_grad():
+        for batch in dataset.batches(val_idx, int(cfg.train.batch_size)):
+            loss, _, k = loss_fn(batch)
+            total, n = total + float(loss) * int(k), n + int(k)
+    return total / n
+
+
 @pytest.mark.slow
 def test_two_rank_gloo_run_trains_resumes_and_refuses_another_world_size(tmp_path):
     common = [*TINY, f"data.cache_dir={tmp_path / 'cache'}"]
@@ -137,6 +172,8 @@ def test_two_rank_gloo_run_trains_resumes_and_refuses_another_world_size(tmp_pat
     assert state["world_size"] == 2 and state["epoch"] == 1
     gens = [r["generator"] for r in state["ranks"]]
     assert len(gens) == 2 and not torch.equal(gens[0], gens[1])  # each rank has its own RNG
+    # each rank validated its part of the split: the summed loss is the whole split's
+    assert state["history"][0]["val_loss"] == pytest.approx(_val_loss(run, common), rel=1e-5)
 
     # the same ranks continue the run: 2 epochs in all, the second one in this call, and the
     # weights equal those of an uninterrupted 2-epoch, 2-rank run

@@ -53,3 +53,30 @@ def test_fresh_scenes_are_expert_labelled_and_never_the_cached_scenes() -> None:
         robots = cached.robots.long()
         same = (pos[:, None] == robots[None]).flatten(2).all(2)  # [fresh, cached]
         assert not same.any()
+
+
+def test_ranks_label_disjoint_parts_of_one_epoch_and_one_rank_is_unchanged() -> None:
+    """DDP: each of 2 ranks labels fresh_per_epoch // 2 scenes, disjoint from the other's; with
+    one rank the epoch is the block of the seed stream the generator picks, as before."""
+    g = torch.Generator().manual_seed(5)
+    parts = [_epoch(fresh_batches(WORLD, DATA, 3, rank=r, world_size=2), _copy(g)) for r in (0, 1)]
+    assert [len(p[1]) for p in parts] == [6 * 4, 6 * 4]  # 12 // 2 scenes x 4 robots each
+    a, b = (p[0].flatten(1) for p in parts)
+    assert not (a[:, None] == b[None]).all(-1).any()  # no robot's window of one rank in the other
+    # one rank: the epoch as labelled before ranks existed (block of ceil(12 / 5) = 3 chunks)
+    ref = _copy(g)
+    block = int(torch.randint(0, 1 << 16, (1,), generator=ref))
+    ds = generate(WORLD, 12, 4, seed=0, chunk=5, progress=False, purpose="fresh_data",
+                  first_chunk=block * 3)  # fmt: skip
+    want = list(ds.batches(torch.arange(12), 5, shuffle=True, generator=ref))
+    got = list(fresh_batches(WORLD, DATA, 5)(_copy(g)))
+    assert len(got) == len(want) == 3
+    for x, y in zip(got, want, strict=True):
+        assert torch.equal(x.local_window, y.local_window) and torch.equal(x.y, y.y)
+
+
+def _copy(g: torch.Generator) -> torch.Generator:
+    """A generator in ``g``'s state (``g`` itself is left as it is)."""
+    out = torch.Generator()
+    out.set_state(g.get_state())
+    return out

@@ -177,6 +177,23 @@ def gather(obj: Any, dist: Dist) -> list[Any]:
     return out
 
 
+def all_sum(values: list[float], dist: Dist, device: torch.device | str = "cpu") -> list[float]:
+    """The sum over ranks of each of ``values`` (float64; as is with one rank). ``device``: where
+    the collective runs (a CUDA device with ``nccl``)."""
+    if not dist.active:
+        return list(values)
+    t = torch.tensor(values, dtype=torch.float64, device=device)
+    td.all_reduce(t)
+    return t.tolist()
+
+
+def spread(index: torch.Tensor, dist: Dist) -> torch.Tensor:
+    """This rank's entries ``index[rank::world_size]`` (long ``[m]``): together the ranks cover
+    all of ``index``, for evaluation passes whose sums are then :func:`all_sum`-med. One rank:
+    all of it."""
+    return index if not dist.active else index[dist.rank :: dist.world_size]
+
+
 def shared_dir(path: str | Path, dist: Dist) -> Path:
     """Rank 0's output folder on every rank.
 

@@ -101,22 +101,45 @@ FRESH_EPOCHS = 1 << 16
 """Distinct epochs of fresh scenes before their seed stream repeats (2**16 x chunks per epoch)."""
 
 
-def fresh_batches(world: WorldConfig, data: Any, batch_size: int, gains: bool = False):
+def _fresh_total(data: Any, world_size: int) -> int | None:
+    """Fresh scenes trained on per epoch over all ranks (``None`` without fresh data)."""
+    n = getattr(data, "fresh_per_epoch", None)
+    return None if not n else int(n) // int(world_size) * int(world_size)
+
+
+def fresh_batches(
+    world: WorldConfig,
+    data: Any,
+    batch_size: int,
+    gains: bool = False,
+    rank: int = 0,
+    world_size: int = 1,
+):
     """``train_batches(generator)`` that labels ``data.fresh_per_epoch`` new scenes every epoch.
 
     The scenes come from the ``fresh_data`` seed stream (never the cached val/test scenes), at a
     block drawn from the shuffle generator, so a resumed run redraws exactly the same epochs.
     ``gains``: the batches also carry the Expert's per-action gains (``train.loss=regret``).
+    With ``world_size`` ranks (DDP) rank ``r`` labels its own ``fresh_per_epoch // world_size``
+    scenes, the ``r``-th part of its block: an epoch is ``fresh_per_epoch`` scenes in all, as
+    with one rank, and every rank takes the same number of steps.
     """
     from .data import generate
 
-    n, chunk = int(data.fresh_per_epoch), int(data.chunk)
-    per_epoch = -(-n // chunk)
+    n, chunk = int(data.fresh_per_epoch) // int(world_size), int(data.chunk)
+    if n < 1:
+        raise ValueError(
+            f"data.fresh_per_epoch={data.fresh_per_epoch} cannot be split over world_size="
+            f"{world_size} ranks; allowed: >= {world_size}"
+        )
+    per_rank = -(-n // chunk)  # chunks of one rank's part
+    per_epoch = per_rank * int(world_size)
 
     def batches(g: torch.Generator):
         block = int(torch.randint(0, FRESH_EPOCHS, (1,), generator=g))
+        first = block * per_epoch + int(rank) * per_rank
         ds = generate(world, n, int(data.n_robots), seed=int(data.seed), chunk=chunk,
-                      progress=False, purpose="fresh_data", first_chunk=block * per_epoch,
+                      progress=False, purpose="fresh_data", first_chunk=first,
                       gains=gains)  # fmt: skip
         return ds.batches(torch.arange(n), batch_size, shuffle=True, generator=g)
 
@@ -135,9 +158,11 @@ def train_planner(
     """Train and score D2CoPlan on ground-truth maps; writes into ``output_dir``, returns metrics.
 
     Under ``torchrun --nproc_per_node=K`` the K ranks train one model with DDP: rank ``r`` learns
-    from its shard ``r`` of the training scenes (:func:`d2coplan.distributed.shard`), validation
-    and test splits stay whole, and rank 0 alone writes checkpoints and ``metrics.json`` (every
-    rank returns rank 0's metrics). Effective batch: ``batch_size x K`` scenes per step.
+    from its shard ``r`` of the training scenes (:func:`d2coplan.distributed.shard`), each rank
+    validates its part of the validation split (:func:`d2coplan.distributed.spread`; the sums are
+    added over the ranks, so the validation loss is the whole split's), rank 0 scores the whole
+    test split, and rank 0 alone writes checkpoints and ``metrics.json`` (every rank returns rank
+    0's metrics). Effective batch: ``batch_size x K`` scenes per step.
     """
     dev = resolve_device(device)
     with distributed.process_group(dev) as (dist, dev):
@@ -189,20 +214,21 @@ def _train_planner(
         print(distributed.describe(dist, bs), flush=True)
     data_key = {k: v for k, v in _spec(data).items() if k != "cache_dir"}
     if getattr(data, "fresh_per_epoch", None):  # new labelled scenes each epoch (per rank)
-        train_source = fresh_batches(world, data, bs, gains=regret)
+        train_source = fresh_batches(world, data, bs, regret, dist.rank, dist.world_size)
     else:
         train_source = lambda g: dataset.batches(rank_idx, bs, shuffle=True, generator=g)  # noqa: E731
     result = fit(
         model,
         planner_loss(net, train),
         train_source,
-        lambda: dataset.batches(val_idx, bs),
+        lambda: dataset.batches(distributed.spread(val_idx, dist), bs),  # each rank its part
         train,
         output_dir,
         device=dev,
         seed=int(seed),
         context={"world": world.to_dict(), "data": data_key, "planner": model.spec},
         dist=dist,
+        val_loss_fn=planner_loss(model, train),  # no DDP collective in validation
     )
     t_train = time.perf_counter() - t0 - t_data
     if not dist.is_main:  # rank 0 scores and writes; every rank returns its metrics
@@ -229,7 +255,7 @@ def _train_planner(
                 "n_scenes": len(dataset),
                 "n_train": len(rank_idx) * dist.world_size,
                 "n_train_per_rank": len(rank_idx),
-                "fresh_scenes_per_epoch": getattr(data, "fresh_per_epoch", None),
+                "fresh_scenes_per_epoch": _fresh_total(data, dist.world_size),
                 "n_val": len(val_idx),
                 "n_test": len(test_idx),
                 "n_test_scored": len(scored),

@@ -31,7 +31,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from ..distributed import Dist, barrier, gather
+from ..distributed import Dist, all_sum, barrier, gather
 from ..nn.checkpoint import read_checkpoint, write_checkpoint
 from ..progress import progress
 from .config import TrainConfig
@@ -88,7 +88,12 @@ class Trainer:
             ``loss_fn`` must then call the DDP-wrapped model; rank ``r`` seeds with ``seed + r``,
             rank 0 alone writes files and logs, every rank's RNG state goes into ``last.pt``,
             and a resume with another world size is refused. The logged training loss and
-            accuracy are rank 0's (its shard); every rank validates on the whole split.
+            accuracy are rank 0's (its shard); the validation sums (loss x robots, correct,
+            robots) are added over the ranks, so with ``val_batches`` giving each rank its part of
+            the split (:func:`~d2coplan.distributed.spread`) they are those of the whole split.
+        val_loss_fn: the loss for validation (default ``loss_fn``); give one on the unwrapped
+            model so that validation, whose batch count may differ between ranks, runs no DDP
+            collective.
     """
 
     def __init__(
@@ -106,9 +111,11 @@ class Trainer:
         seed: int = 0,
         context: dict[str, Any] | None = None,
         dist: Dist | None = None,
+        val_loss_fn: LossFn | None = None,
     ) -> None:
         self.model = model
         self.loss_fn = loss_fn
+        self.val_loss_fn = loss_fn if val_loss_fn is None else val_loss_fn
         self.train_batches = train_batches
         self.val_batches = val_batches
         self.options = options
@@ -188,9 +195,10 @@ class Trainer:
     def _run(self, batches: Iterable, training: bool, bar=None) -> tuple[float, float]:
         self._set_mode(training)
         loss_sum, correct, total = 0.0, 0, 0
+        loss_fn = self.loss_fn if training else self.val_loss_fn
         with torch.set_grad_enabled(training):
             for batch in batches:
-                loss, n_correct, n_total = self.loss_fn(_to(batch, self.device))
+                loss, n_correct, n_total = loss_fn(_to(batch, self.device))
                 if not bool(torch.isfinite(loss.detach())):
                     raise FloatingPointError(
                         f"non-finite {'training' if training else 'validation'} loss {float(loss.detach())}: "
@@ -208,6 +216,8 @@ class Trainer:
                     bar.set_postfix(
                         loss=f"{loss_sum / total:.4f}", acc=f"{correct / total:.3f}", refresh=False
                     )
+        if not training and self.dist.active:  # every rank scored its part of the split
+            loss_sum, correct, total = all_sum([loss_sum, correct, total], self.dist, self.device)
         if total == 0:
             return math.nan, math.nan
         return loss_sum / total, correct / total
