@@ -142,7 +142,7 @@ def test_report_has_every_section_and_a_second_run_trains_nothing(tmp_path: Path
     cache = tmp_path / "cache"
     text, result, _ = _report(tmp_path / "run1", cache)
     for title in ("## Scale", "## Machine", "Fig. 4", "Table I", "Table II", "Fig. 6",
-                  "## Trained and reused models"):  # fmt: skip
+                  "## Closed loop", "## Trained and reused models"):  # fmt: skip
         assert title in text, title
     assert "did not run" not in text
     assert all(s["error"] is None for s in result["sections"].values()), result["sections"]
@@ -153,7 +153,8 @@ def test_report_has_every_section_and_a_second_run_trains_nothing(tmp_path: Path
     assert "93.95" in text and "91.40" in text  # paper values next to ours
     assert torch_version() in text
     first = set(result["trained_now"])
-    assert len(first) == 5  # three planners (10, 20, 30 robots), the compared one + the DMP regimes
+    # three planners (10, 20, 30 robots), the compared one, the DMP regimes and the RL run
+    assert len(first) == 6
     ckpts = sorted(p.name for p in (cache / "planners").iterdir())
     assert len(ckpts) == 4
     # report.compare (tiny: "wider", in scaling and Table II only) sits beside the first planner
@@ -166,12 +167,20 @@ def test_report_has_every_section_and_a_second_run_trains_nothing(tmp_path: Path
         assert set(ivs) == {"4", "8"}, label
         assert all(iv["low"] <= iv["mean"] <= iv["high"] for iv in ivs.values()), label
     assert "minus DG, points of the Expert's coverage" in text
+    # closed loop: every planner on the same episodes, the RL run from the report's planner
+    cl = sections["closed_loop"]["numbers"]
+    assert len(cl["results"]) == 8  # static/moving x covered_once x T in {2, 3}
+    assert all(
+        {"random", "dg", "expert", "imitation", "rl"} <= set(r["mean"]) for r in cl["results"]
+    )
+    assert cl["rl"]["iterations"] == 2
+    assert "figures/closed_loop_coverage.png" in text and "figures/rl_learning_curve.png" in text
 
     text2, result2, stdout2 = _report(tmp_path / "run2", cache)
     assert result2["trained_now"] == []
     assert {r["key"] for r in result2["reuse"]} == first
-    assert "Trained now: 0; reused: 5." in text2
-    assert "trained 0 model(s), reused 5" in stdout2
+    assert "Trained now: 0; reused: 6." in text2
+    assert "trained 0 model(s), reused 6" in stdout2
     assert sorted(p.name for p in (cache / "planners").iterdir()) == ckpts
 
 

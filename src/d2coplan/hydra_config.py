@@ -125,6 +125,12 @@ def compose_config(overrides: Sequence[str] = ()) -> Config:
     return load(compose(overrides))
 
 
+def compose_rl(overrides: Sequence[str] = ()) -> Any:
+    """The typed :class:`~d2coplan.rl.config.RLConfig` of ``conf/rl.yaml`` composed with
+    ``overrides`` (e.g. for a report part that fine-tunes a planner)."""
+    return OmegaConf.to_object(compose(overrides, config_name="rl"))
+
+
 _BARE = re.compile(r"[\w./\-+:@]+")
 
 

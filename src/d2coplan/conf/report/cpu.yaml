@@ -24,7 +24,10 @@ dmp:  # Fig. 6/7 (d2coplan.experiments.dmp); evaluate is merged onto experiment/
   evaluate:
     data: {n_scenes: 400, n_robots: 20}  # moving-target episodes shared by every regime (240 train)
     overrides: {}  # per regime, merged onto conf/regime/<name>.yaml (their CPU-sized defaults)
-parts: [scaling, table1, table2, dmp]  # which parts run
+closed_loop:  # RL fine-tuning of the planner (conf/rl.yaml: the default run) and experiment=closed_loop
+  rl: {}  # the default python -m d2coplan.rl (60 iterations, covered_once, T = 20, 20 robots)
+  evaluate: {episodes: 48}  # static and moving, covered_once or not, T = 10 and 20
+parts: [scaling, table1, table2, dmp, closed_loop]  # which parts run
 label: D2CoPlan  # the planner above: the default recipe
 compare:  # the paper's network beside it, on the same scenes (applied on top of the dicts above)
   label: paper network

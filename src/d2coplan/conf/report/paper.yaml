@@ -25,5 +25,8 @@ dmp:  # Fig. 6/7; the paper trains the DMP 2000 epochs on 5 scenes of 20 robots
       separate: {map_train: {epochs: 2000, train_scenes: 5}}  # paper: 2000 epochs, 5 scenes
       frozen: {action_train: {epochs: 2000, train_scenes: 5}}  # paper: 2000 epochs, 5 scenes
       joint: {action_train: {epochs: 200}}  # not stated in the paper: planner + DMP from scratch
-parts: [scaling, table1, table2, dmp]  # which parts run
+closed_loop:  # RL fine-tuning of the planner (conf/rl.yaml: the default run) and experiment=closed_loop
+  rl: {}  # the default python -m d2coplan.rl (60 iterations, covered_once, T = 20, 20 robots)
+  evaluate: {episodes: 64}  # static and moving, covered_once or not, T = 10 and 20
+parts: [scaling, table1, table2, dmp, closed_loop]  # which parts run
 label: paper network  # the planner above (add a compare: block for a second one beside it)

@@ -9,7 +9,9 @@ the top-level ``report`` node) and writes ``REPORT.md`` plus its figures (``figu
   code as the ``experiment=generalization_robots`` multirun, run here in-process, one row per
   training team size, instead of as a nested Hydra sweep);
 * **table2** -- Table II, trained at one target density, tested at several;
-* **dmp** -- Fig. 6/7, map predictor + planner under the three regimes (:mod:`.dmp`).
+* **dmp** -- Fig. 6/7, map predictor + planner under the three regimes (:mod:`.dmp`);
+* **closed_loop** -- the report's planner fine-tuned by RL (cached like a model) and every planner
+  in closed loop (:mod:`..closed_loop`): table and coverage-over-time plot.
 
 Every learned planner comes from :func:`d2coplan.reuse.train_or_reuse` (one planner serves the
 scaling experiment, Table I's 20-robot row, Table II and the DMP regimes' pre-trained planner), and

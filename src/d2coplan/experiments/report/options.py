@@ -20,7 +20,7 @@ if TYPE_CHECKING:
     from ..generalization import GeneralizationOptions
     from ..scaling import ScalingConfig
 
-PARTS = ("scaling", "table1", "table2", "dmp")
+PARTS = ("scaling", "table1", "table2", "dmp", "closed_loop")
 COMPARE_KEYS = ("label", "planner", "data", "train", "parts")
 """``report.compare``: the second planner's name, its planner / data / train dicts (applied on top
 of the scale's), and the parts it runs in (default: all the scale's parts), on the same scenes."""
@@ -45,6 +45,7 @@ class ScaleOptions:
     table1: dict = field(default_factory=lambda: {"train": [10, 20, 30], "test": [10, 20, 30]})
     table2: dict = field(default_factory=lambda: {"train": 0.15, "test": [0.05, 0.15, 0.25, 0.5]})
     dmp: dict = field(default_factory=lambda: {"enabled": True, "evaluate": {}})
+    closed_loop: dict = field(default_factory=dict)  # {rl: conf/rl.yaml dict, evaluate: ...}
     parts: list[str] = field(default_factory=lambda: list(PARTS))  # which parts run
     label: str = "D2CoPlan"  # name of the planner the scale's planner/data/train dicts describe
     compare: dict = field(default_factory=dict)  # a second planner beside it (COMPARE_KEYS)

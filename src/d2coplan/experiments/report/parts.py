@@ -178,6 +178,12 @@ class Report:
         self._table(sec, "density", list(train), list(t["test"]), "table2",
                     "Table II: generalization across target density")  # fmt: skip
 
+    def closed_loop(self, sec: Section) -> None:
+        """Closed loop: RL fine-tuning of the report's planner vs imitation, DG and the Expert."""
+        from .closed_loop_part import run_closed_loop
+
+        run_closed_loop(self, sec)
+
     def dmp(self, sec: Section) -> None:
         """Fig. 6/7: Oracle + Expert, DMP + DG, DMP + D2CoPlan, and the three regimes."""
         d = dict(self.scale.dmp)

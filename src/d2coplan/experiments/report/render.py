@@ -15,6 +15,7 @@ TITLES = {
     "table1": "Table I: generalization across team sizes",
     "table2": "Table II: generalization across target density",
     "dmp": "Prediction and planning (paper Fig. 6 and Fig. 7)",
+    "closed_loop": "Closed loop: RL fine-tuning (the paper's next step)",
 }
 
 

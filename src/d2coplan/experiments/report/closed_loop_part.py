@@ -1,0 +1,89 @@
+"""The report's closed-loop part: RL fine-tuning of the report's planner, then every planner in
+closed loop (``experiment=closed_loop``) on the same seeded episodes.
+
+The RL run (``python -m d2coplan.rl`` from the report's imitation planner, with the scale's
+``closed_loop.rl`` dict applied to ``conf/rl.yaml``) goes through
+:func:`d2coplan.reuse.run_or_reuse`, so a second report reuses it; the closed-loop evaluation
+(Random, DG, the per-step Expert, imitation and RL D2CoPlan; static and moving targets, with and
+without ``covered_once``) always runs anew, with the scale's ``closed_loop.evaluate`` dict applied
+to ``conf/evaluate/closed_loop.yaml``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+from typing import TYPE_CHECKING
+
+from ...hydra_config import patched
+from ...pipeline import world_of
+from .options import group_option
+from .util import strip_cache_dirs
+
+if TYPE_CHECKING:
+    from .parts import Report, Section
+
+
+def rl_options(rep: Report, checkpoint: str):
+    """``conf/rl.yaml`` as an :class:`~d2coplan.rl.config.RLConfig` for the report's world and
+    planner, with the scale's ``closed_loop.rl`` dict applied."""
+    from ...hydra_config import compose_rl, override
+
+    rl = compose_rl([override("checkpoint", checkpoint)])
+    rl = dataclasses.replace(
+        rl,
+        world=world_of(rep.base.world).to_dict(),
+        progress=False,
+        logger="none",
+        seed=int(rep.base.seed),
+    )
+    return patched(rl, dict(rep.scale.closed_loop).get("rl") or {}, "report.closed_loop.rl")
+
+
+def run_closed_loop(rep: Report, sec: Section) -> None:
+    """RL from the report's planner (cached), then the closed-loop benchmark; table and plot."""
+    from ...reuse import cache_root, run_or_reuse
+    from ...rl.ppo import PLANNER, train_rl
+    from .. import closed_loop
+    from .parts import with_checkpoint
+
+    planner = rep.planner(rep.scale.train_n_robots)
+    sec.reuse.append(planner.to_dict())
+    rl = rl_options(rep, str(planner.checkpoint))
+    payload = strip_cache_dirs(
+        {"planner": planner.key, "rl": {**dataclasses.asdict(rl), "checkpoint": None}}
+    )
+
+    def fine_tune(folder):
+        m = train_rl(rl, folder)
+        return {"iterations": m["iterations_done"], "train_wall_s": m["train_wall_s"]}
+
+    root = cache_root(rep.base, rep.opts.cache_dir)
+    r = run_or_reuse("rl", payload, fine_tune, root, label="RL fine-tuning")
+    rep.reuses.append(r)
+    sec.reuse.append(r.to_dict())
+    opts = patched(
+        group_option("evaluate", "closed_loop"),
+        {
+            **(dict(rep.scale.closed_loop).get("evaluate") or {}),
+            "rl_checkpoint": str(r.folder / PLANNER),
+        },
+        "report.closed_loop.evaluate",
+    )
+    out = rep.out / "closed_loop"
+    res = closed_loop.run(with_checkpoint(rep.base, planner.checkpoint, evaluate=opts), out)
+    sec.numbers = {"results": res["results"], "rl": {**r.metrics, "key": r.key}}
+    sec.body = (
+        f"The report's {rep.scale.train_n_robots}-robot planner (imitation) and that planner "
+        f"fine-tuned by `python -m d2coplan.rl` ({rl.collector.iterations} PPO iterations, "
+        f"{rl.algorithm}, reward {rl.reward}, covered_once={rl.covered_once}, T = {rl.max_steps}, "
+        f"{rl.n_robots} robots, static targets), against Random, DG and the Expert replanning "
+        "greedily every step (centralized, privileged). Paper: imitation only; RL is its named "
+        "next step, so there is no paper value.\n\n"
+        + (out / "closed_loop.md").read_text().strip()
+        + "\n"
+    )
+    sec.figures.append(rep.figure(out / "closed_loop_coverage.png", "closed_loop_coverage.png"))
+    if (r.folder / "learning_curve.png").is_file():
+        shutil.copyfile(r.folder / "learning_curve.png", out / "learning_curve.png")
+        sec.figures.append(rep.figure(out / "learning_curve.png", "rl_learning_curve.png"))
