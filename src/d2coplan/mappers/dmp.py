@@ -71,6 +71,21 @@ class DMPMapper:
         self.dmp, self.config, self.threshold, self.chunk = dmp, config, float(threshold), chunk
 
     @torch.no_grad()
+    def _chunked(self, fn, *per_robot: torch.Tensor) -> torch.Tensor:
+        """``fn`` on ``chunk`` robots at a time (tensors of ``[B*N, ...]`` moved to the DMP's
+        device), the DMP in eval mode without gradients; the results concatenated on the CPU."""
+        was_training = self.dmp.training
+        self.dmp.eval()
+        try:
+            dev = next(self.dmp.parameters()).device
+            out = [
+                fn(*(t[i : i + self.chunk].to(dev) for t in per_robot)).cpu()
+                for i in range(0, per_robot[0].shape[0], self.chunk)
+            ]
+        finally:
+            self.dmp.train(was_training)
+        return torch.cat(out)
+
     def maps(self, episodes: Episodes) -> torch.Tensor:
         """Occupied probability, zero outside each robot's window: float ``[B, N, 1, G, G]``; the DMP
         reads each robot's observed history of target counts."""
@@ -78,23 +93,9 @@ class DMPMapper:
         hist = observation_history(self.config, episodes).reshape(b * n, -1, g, g)
         window = local_map_masks(self.config, episodes.robots).reshape(b * n, 1, g, g)
         pos = episodes.robots.reshape(b * n, 2)
-        was_training = self.dmp.training
-        self.dmp.eval()
-        try:
-            dev = next(self.dmp.parameters()).device
-            out = [
-                self.dmp.occupancy(
-                    hist[i : i + self.chunk].to(dev),
-                    window[i : i + self.chunk].to(dev),
-                    pos=pos[i : i + self.chunk].to(dev),
-                ).cpu()
-                for i in range(0, b * n, self.chunk)
-            ]
-        finally:
-            self.dmp.train(was_training)
-        return torch.cat(out).view(b, n, 1, g, g)
+        out = self._chunked(lambda x, m, p: self.dmp.occupancy(x, m, pos=p), hist, window, pos)
+        return out.view(b, n, 1, g, g)
 
-    @torch.no_grad()
     def windows(self, episodes: Episodes) -> torch.Tensor:
         """The same probabilities on each robot's egocentric window: float ``[B, N, 1, W, W]``
         (zero outside the plus window), from its history windows; memory O(N W^2), not O(N G^2).
@@ -105,25 +106,15 @@ class DMPMapper:
         b, n, c = episodes.batch_size[0], episodes.n_robots, self.config
         hist = local_windows(c, episodes.robots, episodes.counts[:, :-1])  # [B, N, H, W, W]
         w = hist.shape[-1]
-        hist = hist.reshape(b * n, -1, w, w)
-        pos = episodes.robots.reshape(b * n, 2)
         plus = plus_mask(c)
-        was_training = self.dmp.training
-        self.dmp.eval()
-        try:
-            dev = next(self.dmp.parameters()).device
-            out = [
-                self.dmp.occupancy_window(
-                    hist[i : i + self.chunk].to(dev).float(),
-                    pos[i : i + self.chunk].to(dev),
-                    c.grid,
-                    plus.to(dev),
-                ).cpu()
-                for i in range(0, b * n, self.chunk)
-            ]
-        finally:
-            self.dmp.train(was_training)
-        return torch.cat(out).view(b, n, 1, w, w)
+
+        def occupancy(x: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
+            return self.dmp.occupancy_window(x.float(), p, c.grid, plus.to(x.device))
+
+        out = self._chunked(
+            occupancy, hist.reshape(b * n, -1, w, w), episodes.robots.reshape(b * n, 2)
+        )
+        return out.view(b, n, 1, w, w)
 
     def belief(self, episodes: Episodes) -> Scenes:
         """Believed targets, bool ``[B, G, G]``: union over robots of the cells whose probability

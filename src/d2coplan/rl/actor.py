@@ -136,7 +136,6 @@ class D2CoPlanNet(nn.Module):
             self.grid = int(world.grid)
             self.register_buffer("plus", plus_mask(world), persistent=False)
             dmp.requires_grad_(bool(train_dmp))
-        self.train_dmp = bool(train_dmp)
 
     def forward(
         self,

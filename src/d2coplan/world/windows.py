@@ -12,6 +12,8 @@ off the grid read as zero.
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 
@@ -110,7 +112,7 @@ def windows_union(config: WorldConfig, windows: torch.Tensor, robots: torch.Tens
     lead = windows.shape[2:-2]
     is_bool = windows.dtype == torch.bool
     win = windows.view(torch.uint8) if is_bool else windows
-    c = max(1, win[0, 0].numel() // (w * w)) if n else 1
+    c = math.prod(lead)  # channels, flattened
     win = win.reshape(b, n, c, w * w).transpose(1, 2).reshape(b, c, n * w * w)
     gp = g + 2 * h
     ar = torch.arange(w, device=robots.device)

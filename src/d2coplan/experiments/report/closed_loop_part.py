@@ -12,7 +12,6 @@ to ``conf/evaluate/closed_loop.yaml``.
 from __future__ import annotations
 
 import dataclasses
-import shutil
 from typing import TYPE_CHECKING
 
 from ...hydra_config import patched
@@ -85,5 +84,4 @@ def run_closed_loop(rep: Report, sec: Section) -> None:
     )
     sec.figures.append(rep.figure(out / "closed_loop_coverage.png", "closed_loop_coverage.png"))
     if (r.folder / "learning_curve.png").is_file():
-        shutil.copyfile(r.folder / "learning_curve.png", out / "learning_curve.png")
-        sec.figures.append(rep.figure(out / "learning_curve.png", "rl_learning_curve.png"))
+        sec.figures.append(rep.figure(r.folder / "learning_curve.png", "rl_learning_curve.png"))
