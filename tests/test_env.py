@@ -447,7 +447,7 @@ def test_rollout_experiment_config_composes() -> None:
     from hydra import compose, initialize_config_dir
 
     from d2coplan.configs import config_dir, register_configs
-    from d2coplan.experiments.rollout import RolloutOptions
+    from d2coplan.experiments.rollout import RolloutConfig
     from d2coplan.hydra_config import load
 
     register_configs()
@@ -455,4 +455,4 @@ def test_rollout_experiment_config_composes() -> None:
         cfg = compose("config", overrides=["experiment=rollout", "evaluate.steps=4"])
     opts = load(cfg).evaluate
     assert opts.kind == "rollout" and opts.steps == 4
-    assert opts.planners == RolloutOptions().planners
+    assert opts.planners == RolloutConfig().planners

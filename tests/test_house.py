@@ -20,7 +20,7 @@ SRC = Path(d2coplan.__file__).parent
 ENTRY_POINTS = {"train.py", "evaluate.py", "data/__main__.py", "export.py", "rl/__main__.py"}
 """``python -m d2coplan.<name>`` commands: they compose a config and call the library."""
 
-LOADER = {"hydra_config.py", "configs.py"}
+LOADER = {"hydra_config.py", "configs.py", "config/loader.py", "config/store.py", "config/types.py"}
 """The loader and the ConfigStore registration."""
 
 PENDING: dict[str, str] = {}

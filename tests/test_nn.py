@@ -14,7 +14,7 @@ import torch.nn.functional as F
 from torch import nn
 from torch_geometric.nn import GATConv, GCNConv, SAGEConv, TAGConv
 
-from d2coplan.data.batch import scenes_to_batch
+from d2coplan.batch import scenes_to_batch
 from d2coplan.nn import (
     ActionHead,
     CropMapEncoder,

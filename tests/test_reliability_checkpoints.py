@@ -119,7 +119,7 @@ def test_evaluate_and_the_regime_refuse_a_malicious_checkpoint(evil_dir):
 
 
 def test_the_planner_cache_rebuilds_instead_of_loading_a_malicious_entry(evil_dir):
-    from d2coplan import reuse
+    from d2coplan.pipeline import cache as reuse
 
     path = _evil_checkpoint(evil_dir, "layer", "evil_mod.Evil")
     folder = evil_dir / "entry"
@@ -302,7 +302,7 @@ def test_env_step_refuses_float_nan_out_of_range_and_missing_actions():
 
 
 def test_a_planner_cache_entry_that_is_a_file_fails_before_training(tmp_path):
-    from d2coplan import reuse
+    from d2coplan.pipeline import cache as reuse
 
     calls = []
     (tmp_path / "planner-abc").write_text("not a folder")

@@ -201,7 +201,7 @@ def test_graph_batch_sparse_path_equals_dense(kind: str) -> None:
 
 
 def test_graph_batch_large_n_never_builds_dense(monkeypatch: pytest.MonkeyPatch) -> None:
-    import d2coplan.data.batch as batch_mod
+    import d2coplan.batch as batch_mod
 
     def boom(*args, **kwargs):
         raise AssertionError("dense N x N shift operator built at large N")

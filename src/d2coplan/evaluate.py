@@ -15,9 +15,11 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
+from . import experiments
 from .configs import config_dir, register_configs
 from .hydra_config import load
 from .io import atomic_write_json
+from .nn import flush_denormals, keep_freed_memory
 
 register_configs()
 
@@ -26,7 +28,6 @@ RESULT_FILE = "evaluate.json"
 
 def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
     """Run the experiment ``cfg.evaluate.kind`` and write ``evaluate.json`` into ``output_dir``."""
-    from . import experiments
 
     config = load(cfg)  # every value checked (typed) before any work; the library gets the types
     result = experiments.run(str(config.evaluate.kind), config, output_dir)
@@ -37,7 +38,6 @@ def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="config")
 def main(cfg: DictConfig) -> None:
     """Hydra entry point."""
-    from .nn import flush_denormals, keep_freed_memory
 
     keep_freed_memory()  # reuse freed activation pages (see d2coplan.nn.perf)
     flush_denormals()  # subnormal weights of trained models are slow on the CPU (d2coplan.nn.perf)

@@ -5,246 +5,45 @@ typed :class:`~d2coplan.configs.Config` (every group's dataclass, validated), wh
 library takes. :func:`compose` composes configs from Python through Hydra's compose API and
 :func:`compose_config` types the result; :func:`patched` applies a nested mapping (a report scale,
 an experiment's per-regime overrides) to a typed object with Hydra's merge rules. Below this module
-no code sees a ``DictConfig``.
+no code sees a ``DictConfig``. The work is done in :mod:`d2coplan.config.loader`; this module is
+its public face and loads every schema first (:mod:`d2coplan.configs`).
 """
 
 from __future__ import annotations
 
-import dataclasses
-import importlib
-import re
-import sys
-from collections.abc import Mapping, Sequence
-from typing import Any
+from . import configs as _configs  # noqa: F401  (every schema, the experiments' included)
+from .config.loader import (
+    FIRST_CONFIG,
+    PLUGIN_GROUPS,
+    check_checkpoint,
+    check_planner,
+    compose,
+    compose_config,
+    compose_rl,
+    import_plugins,
+    keep_first_config,
+    load,
+    override,
+    patched,
+    restore_first_config,
+    typed,
+    world_config,
+)
 
-from omegaconf import DictConfig, OmegaConf
-from omegaconf.errors import OmegaConfBaseException
-
-from .configs import Config, config_dir, register_configs
-from .world import WorldConfig
-
-PLUGIN_GROUPS = ("mapper", "regime")
-"""Groups whose options may come from the user's own modules (``examples/custom_*``)."""
-
-
-def import_plugins(cfg: DictConfig) -> None:
-    """Import the user's module named by a ``mapper``/``regime`` option's ``_target_`` so that it can
-    register itself (the config is the user's own; checkpoints never take this path)."""
-    for group in PLUGIN_GROUPS:
-        node = cfg.get(group)
-        target = node.get("_target_") if isinstance(node, DictConfig) else None
-        module = str(target).rpartition(".")[0] if target else ""
-        if module and not module.startswith("d2coplan.") and module not in sys.modules:
-            importlib.import_module(module)
-
-
-def _typed_plugins(obj: Config) -> None:
-    """Type the options of plugin groups that came as plain dicts (a user's schema-less YAML)."""
-    from .mappers import MAPPERS
-    from .regimes import REGIMES
-
-    for group, registry in (("mapper", MAPPERS), ("regime", REGIMES)):
-        node = getattr(obj, group)
-        if isinstance(node, dict):
-            name = node.get("name")
-            if name not in registry:
-                known = sorted(registry)
-                raise ValueError(f"{group}.name={name!r} is not registered; known: {known}")
-            entry = registry[name]
-            setattr(obj, group, typed(node, getattr(entry, "config", entry)))
-
-
-def load(cfg: DictConfig) -> Config:
-    """The typed config of a composed ``cfg`` (raises ``ValueError`` naming a value that cannot work)."""
-    import_plugins(cfg)
-    try:
-        obj = OmegaConf.to_object(cfg)
-    except OmegaConfBaseException as err:
-        raise ValueError(f"invalid config: {err}") from None
-    if not isinstance(obj, Config):
-        raise TypeError(
-            f"expected the d2coplan config (conf/config.yaml), got {type(obj).__name__}"
-        )
-    _typed_plugins(obj)
-    return obj
-
-
-def world_config(node: Any) -> WorldConfig:
-    """:class:`WorldConfig` from a ``world`` node or plain dict (unknown keys raise)."""
-    if isinstance(node, WorldConfig):
-        return node
-    if isinstance(node, DictConfig):
-        return WorldConfig.from_dict(OmegaConf.to_container(node, resolve=True))  # type: ignore[arg-type]
-    if dataclasses.is_dataclass(node):
-        return WorldConfig.from_dict(dataclasses.asdict(node))  # type: ignore[arg-type]
-    return WorldConfig.from_dict(dict(node))
-
-
-def compose(overrides: Sequence[str] = (), config_name: str = "config") -> DictConfig:
-    """Compose ``conf/<config_name>.yaml`` with ``overrides`` through Hydra's compose API.
-
-    Inside a running Hydra app the global Hydra instance is reused; otherwise it is initialised
-    on the config folder for this call.
-    """
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    register_configs()
-    if GlobalHydra.instance().is_initialized():
-        return hydra_compose(config_name, overrides=list(overrides))
-    with initialize_config_dir(str(config_dir()), version_base="1.3"):
-        return hydra_compose(config_name, overrides=list(overrides))
-
-
-def check_planner(cfg: Config, learned: bool) -> None:
-    """Refuse a planner that the command cannot use (``train`` needs the learned one)."""
-    from .planners import canonical_name
-
-    name = canonical_name(str(cfg.planner.name))
-    if learned and name != "d2coplan":
-        raise ValueError(
-            f"planner={cfg.planner.name} is not learned: python -m d2coplan.train needs "
-            "planner=d2coplan (python -m d2coplan.evaluate compares expert, dg and random)"
-        )
-
-
-def typed(node: Any, schema: type) -> Any:
-    """``node`` merged onto ``schema`` and built as that dataclass (ill-typed or unknown keys raise)."""
-    base = OmegaConf.structured(schema)
-    if node is not None:
-        if not isinstance(node, DictConfig):
-            node = dataclasses.asdict(node) if dataclasses.is_dataclass(node) else dict(node)
-        base = OmegaConf.merge(base, node)
-    return OmegaConf.to_object(base)
-
-
-def compose_config(overrides: Sequence[str] = ()) -> Config:
-    """The typed :class:`Config` of ``conf/config.yaml`` composed with ``overrides`` (Hydra's compose
-    API, then :func:`load`): how library code builds a derived config, e.g. a group's option."""
-    return load(compose(overrides))
-
-
-def compose_rl(overrides: Sequence[str] = ()) -> Any:
-    """The typed :class:`~d2coplan.rl.config.RLConfig` of ``conf/rl.yaml`` composed with
-    ``overrides`` (e.g. for a report part that fine-tunes a planner)."""
-    return OmegaConf.to_object(compose(overrides, config_name="rl"))
-
-
-_BARE = re.compile(r"[\w./\-+:@]+")
-
-
-def override(key: str, value: Any) -> str:
-    """A Hydra command-line override ``key=value`` (``None`` as ``null``; other strings quoted
-    unless they are plain words or paths)."""
-    if value is None:
-        text = "null"
-    elif isinstance(value, bool):
-        text = str(value).lower()
-    elif isinstance(value, str) and not _BARE.fullmatch(value):
-        text = "'" + value.replace("\\", "\\\\").replace("'", "\\'") + "'"
-    else:
-        text = str(value)
-    return f"{key}={text}"
-
-
-def _schema_of_target(target: str) -> type | None:
-    """The one ConfigStore schema whose ``_target_`` default is ``target`` (``None``: none or many)."""
-    from .configs import schemas
-
-    found = set()
-    for cls in schemas().values():
-        for f in dataclasses.fields(cls):
-            if f.name == "_target_" and f.default == target:
-                found.add(cls)
-    return found.pop() if len(found) == 1 else None
-
-
-def _retarget(obj: Any, patch: Mapping[str, Any]) -> Any:
-    """``obj`` rebuilt as the schema of the ``_target_`` that ``patch`` names (its fields that the
-    new schema has are kept), recursively; ``obj`` itself when the target does not change."""
-    target = patch.get("_target_")
-    if target is not None and target != getattr(obj, "_target_", target):
-        cls = _schema_of_target(str(target))
-        if cls is not None and cls is not type(obj):
-            kept = {
-                f.name: getattr(obj, f.name)
-                for f in dataclasses.fields(cls)
-                if f.init and f.name != "_target_" and hasattr(obj, f.name)
-            }
-            obj = cls(**kept)
-    changes = {}
-    for key, sub in patch.items():
-        value = getattr(obj, key, None)
-        if dataclasses.is_dataclass(value) and isinstance(sub, Mapping):
-            new = _retarget(value, sub)
-            if new is not value:
-                changes[key] = new
-    return dataclasses.replace(obj, **changes) if changes else obj
-
-
-def _check_patch_keys(obj: Any, patch: Mapping[str, Any], where: str) -> None:
-    """Raise ``ValueError`` naming every key of ``patch`` (at any depth) that ``obj`` lacks."""
-    known = {f.name for f in dataclasses.fields(obj)}
-    unknown = sorted(set(patch) - known)
-    if unknown:
-        raise ValueError(f"unknown {where or 'config'} key(s) {unknown}; allowed: {sorted(known)}")
-    for key, sub in patch.items():
-        value = getattr(obj, key)
-        if dataclasses.is_dataclass(value) and isinstance(sub, Mapping):
-            _check_patch_keys(value, sub, f"{where}.{key}" if where else key)
-
-
-def patched(obj: Any, patch: Mapping[str, Any] | None, where: str = "") -> Any:
-    """A copy of the config dataclass ``obj`` with the nested mapping ``patch`` merged in, as Hydra
-    merges a YAML onto its schema: values are type-checked and converted, the dataclasses' own
-    checks run again, a ``_target_`` of another registered schema switches to that schema, and an
-    unknown key raises ``ValueError`` naming ``where.key`` (``where``: the dotted path of ``obj`` in
-    the run's config, empty for the whole :class:`Config`). ``obj`` itself when ``patch`` is empty."""
-    if not patch:
-        return obj
-    if not dataclasses.is_dataclass(obj) or isinstance(obj, type):
-        raise TypeError(
-            f"{where or 'config'}: expected a config dataclass, got {type(obj).__name__}"
-        )
-    obj = _retarget(obj, patch)
-    _check_patch_keys(obj, patch, where)
-    try:
-        merged = OmegaConf.merge(OmegaConf.structured(obj), dict(patch))
-        return OmegaConf.to_object(merged)
-    except OmegaConfBaseException as err:
-        raise ValueError(f"invalid {where or 'config'}: {err}") from None
-
-
-def check_checkpoint(cfg: Config) -> None:
-    """Refuse a ``planner.checkpoint`` that does not exist (instead of ignoring it)."""
-    from .paths import resolve_path
-
-    ckpt = getattr(cfg.planner, "checkpoint", None)
-    if ckpt:
-        path = resolve_path(ckpt)
-        if path is None or not path.is_file():
-            raise FileNotFoundError(f"planner.checkpoint={ckpt} does not exist (resolved: {path})")
-
-
-FIRST_CONFIG = "config.first.yaml"
-
-
-def keep_first_config(output_dir: Any, resume: bool) -> Any:
-    """Keep a copy of the run's first ``.hydra/config.yaml`` (Hydra rewrites it on every start)."""
-    import shutil
-    from pathlib import Path
-
-    hydra_dir = Path(output_dir) / ".hydra"
-    first = hydra_dir / FIRST_CONFIG
-    if (hydra_dir / "config.yaml").is_file() and (not first.is_file() or not resume):
-        shutil.copyfile(hydra_dir / "config.yaml", first)
-    return first if first.is_file() else None
-
-
-def restore_first_config(output_dir: Any, first: Any) -> None:
-    """Put the run's original config back after a refused resume."""
-    import shutil
-    from pathlib import Path
-
-    shutil.copyfile(first, Path(output_dir) / ".hydra" / "config.yaml")
+__all__ = [
+    "FIRST_CONFIG",
+    "PLUGIN_GROUPS",
+    "check_checkpoint",
+    "check_planner",
+    "compose",
+    "compose_config",
+    "compose_rl",
+    "import_plugins",
+    "keep_first_config",
+    "load",
+    "override",
+    "patched",
+    "restore_first_config",
+    "typed",
+    "world_config",
+]

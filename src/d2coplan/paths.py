@@ -1,4 +1,5 @@
-"""Where the Hydra configs live: ``conf/`` inside the package (shipped with every install)."""
+"""Where things are: the Hydra configs (``conf/`` inside the package) and the names of the files a
+run folder holds (spelled here only)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,15 @@ PACKAGED_CONFIG_DIR = Path(__file__).resolve().parent / "conf"
 
 #: ``$D2COPLAN_CONFIG_DIR`` when set (a folder used instead of the packaged one), else the package's.
 CONFIG_DIR = Path(os.environ.get("D2COPLAN_CONFIG_DIR", PACKAGED_CONFIG_DIR))
+
+PLANNER_FILE = "planner.pt"  # the trained planner (best validation weights) of a run
+DMP_FILE = "dmp.pt"  # a regime run's map predictor
+BEST_FILE = "best.pt"  # the trainer's best-validation state (resumable)
+LAST_FILE = "last.pt"  # the trainer's latest state (resume=true continues from it)
+RL_PLANNER_FILE = "rl_planner.pt"  # the RL-fine-tuned network of python -m d2coplan.rl
+METRICS_FILE = "metrics.json"  # what a run measured
+PER_SCENE_FILE = "coverage_per_scene.json"  # a regime run's per-scene coverage
+CURVE_FILE = "learning_curve.png"  # an RL run's learning curve
 
 
 def resolve_path(path: str | os.PathLike | None) -> Path | None:

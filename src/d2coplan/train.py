@@ -18,6 +18,7 @@ from omegaconf import DictConfig
 
 from . import distributed
 from .configs import config_dir, register_configs
+from .evaluation import format_table
 from .hydra_config import (
     check_checkpoint,
     check_planner,
@@ -25,7 +26,8 @@ from .hydra_config import (
     load,
     restore_first_config,
 )
-from .pipeline import METRICS_FILE, format_table, run_regime, train_planner, world_of
+from .nn import flush_denormals, keep_freed_memory
+from .pipeline import METRICS_FILE, run_regime, train_planner, world_of
 
 register_configs()
 
@@ -33,7 +35,6 @@ register_configs()
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="config")
 def main(cfg: DictConfig) -> float:
     """Hydra entry point; returns the best validation loss (what an Optuna sweep minimises)."""
-    from .nn import flush_denormals, keep_freed_memory
 
     keep_freed_memory()  # reuse freed activation pages: ~1.6x faster CPU steps (benchmarks/train_step.py)
     flush_denormals()  # subnormal weights late in training: ~2.6x slower steps (benchmarks/denormals.py)

@@ -1,6 +1,6 @@
 """Labelled datasets (scenes + Expert actions) and PyG batches."""
 
-from .batch import graph_batch, scenes_to_batch
+from ..batch import graph_batch, scenes_to_batch
 from .dataset import (
     SceneDataset,
     cache_key,

@@ -12,8 +12,9 @@ import numpy as np
 import torch
 from torch_geometric.data import Batch
 
+from ..batch import scenes_to_batch
+from ..planners import Expert
 from ..world import N_ACTIONS, Scenes, WorldConfig, sample_scenes
-from .batch import scenes_to_batch
 from .cache import check_sizes, digest_key, generate_chunks, load_or_build
 
 SPLITS = {"train": 0.6, "val": 0.2, "test": 0.2}
@@ -114,7 +115,6 @@ class SceneDataset(LabelledSplits):
     def with_gains(self, chunk: int = 2000) -> SceneDataset:
         """This dataset with the Expert's per-action gains (:meth:`Expert.with_gains`), which must
         reproduce its labels (an Expert-labelled dataset); ``chunk`` scenes per Expert call."""
-        from ..planners import Expert
 
         if self.gains is not None:
             return self
@@ -168,7 +168,6 @@ def generate(
     the seed stream (:mod:`d2coplan.seeds`): e.g. ``fresh_data`` for new training scenes per epoch.
     ``gains=True`` also keeps the Expert's per-action gains (:attr:`SceneDataset.gains`).
     """
-    from ..planners import Expert
 
     if parts_dir is not None and labeler is not None:
         raise ValueError("parts_dir keeps Expert-labelled chunks; it cannot be used with a labeler")

@@ -19,16 +19,17 @@ from pathlib import Path
 import torch
 from torch_geometric.data import Batch
 
+from ..batch import graph_batch
+from ..planners import Expert
 from ..world import WorldConfig, count_dtype, local_map_masks
 from ..world.motion import Episodes, sample_episodes
-from .batch import graph_batch
 from .cache import check_sizes, digest_key, generate_chunks, load_or_build
 from .dataset import LabelledSplits
 
 
 def moving_config(config: WorldConfig) -> WorldConfig:
     """``config`` with ``moving=True`` (the datasets here are always of moving targets)."""
-    return config if config.moving else dataclasses.replace(config, moving=True, extra={})
+    return config if config.moving else dataclasses.replace(config, moving=True)
 
 
 @dataclass
@@ -105,7 +106,6 @@ def generate_moving(
     """Sample episodes and label them with the Expert on the next-step truth, ``chunk`` at a time
     (chunk c seeded by ``(seed, c)``, so a dataset does not depend on what ran before);
     ``parts_dir`` keeps finished chunks so that an interrupted call resumes from them."""
-    from ..planners import Expert
 
     config = moving_config(config)
     expert = Expert(config)

@@ -47,6 +47,7 @@ from ..world import (
     sample_scenes,
     union_mask,
 )
+from ..world.motion import reflect, sample_velocities, target_counts, target_positions
 from ..world.windows import plus_mask, window_half, window_size
 from .observations import (  # noqa: F401  (re-exported: the env's public names)
     GRAPHS,
@@ -167,8 +168,6 @@ class CoverageEnv(EnvBase):
             scenes = sample_scenes(w, n_envs, self.n_robots, gen)
             state = {"targets": scenes.targets, "robots": scenes.robots}
             if w.moving:
-                from ..world.motion import sample_velocities, target_positions
-
                 pos, valid = target_positions(scenes.targets)
                 vel = sample_velocities(w, n_envs, pos.shape[1], gen)
         if w.moving:
@@ -194,13 +193,11 @@ class CoverageEnv(EnvBase):
 
     def _positions_at(self, state: dict[str, torch.Tensor], tau: torch.Tensor) -> torch.Tensor:
         """Target cells at motion time ``tau`` (long ``[B]``): long ``[B, M, 2]``."""
-        from ..world.motion import reflect
 
         return reflect(state["pos0"] + state["vel"] * tau[:, None, None], self.world.grid)
 
     def _counts(self, positions: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
         """Targets per cell of the ``valid`` targets at ``positions``: ``[B, G, G]`` count_dtype."""
-        from ..world.motion import target_counts
 
         return target_counts(self.world.grid, positions, valid).to(self.count_dtype)
 

@@ -17,11 +17,12 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from ..planners import Planner
-from ..world import Scenes, WorldConfig, check_actions, count_dtype, to_edge_index
+from ..world import N_ACTIONS, Scenes, WorldConfig, check_actions, count_dtype, to_edge_index
 from ..world.graph import sparse_shift_operator
 from ..world.scenes import COUNT_DTYPES
 from ..world.windows import windows_union
 from .coverage import OBSERVATIONS, TARGETS_KEY, split_observation
+from .observations import check_layout
 
 POSITION_KEY = ("agents", "position")
 ACTION_KEY = ("agents", "action")
@@ -237,7 +238,6 @@ class RandomPolicy(TensorDictModuleBase):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Write uniform actions in ``[0, A-1]``, long ``[..., N]``, on the tensordict's device."""
-        from ..world import N_ACTIONS
 
         robots = tensordict[POSITION_KEY]
         lead, n = robots.shape[:-2], robots.shape[-2]
@@ -269,7 +269,6 @@ class D2CoPlanPolicy(_AgentsView):
         device: str | torch.device | None = None,
         graph: str = "dense",
     ) -> None:
-        from .observations import check_layout
 
         check_layout(obs, graph)
         model = getattr(model, "model", model)  # a LearnedPlanner holds its network as .model

@@ -9,37 +9,37 @@ and ``run(config, output_dir) -> dict`` taking the typed :class:`~d2coplan.confi
 
 from __future__ import annotations
 
-import importlib
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
-from .closed_loop import ClosedLoopOptions
-from .dmp import DMPExperimentOptions
-from .generalization import GeneralizationOptions
-from .report import ReportConfig
-from .rollout import RolloutOptions
-from .scaling import ScalingConfig
+from ..config.store import add_schemas
+from . import closed_loop, dmp, generalization, report, rollout, scaling
+from .report import ReportScaleConfig
 
 if TYPE_CHECKING:
-    from ..configs import Config
+    from ..config.types import Config
 
 
 class Experiment(NamedTuple):
-    """A registry entry: the ``evaluate`` schema and the module whose ``run`` executes it."""
+    """A registry entry: the ``evaluate`` schema and the ``run(config, output_dir)`` executing it."""
 
     config: type
-    module: str
+    run: Callable[[Any, Path], dict]
 
 
 EXPERIMENTS: dict[str, Experiment] = {
-    "scaling": Experiment(ScalingConfig, f"{__name__}.scaling"),
-    "rollout": Experiment(RolloutOptions, f"{__name__}.rollout"),
-    "generalization": Experiment(GeneralizationOptions, f"{__name__}.generalization"),
-    "dmp": Experiment(DMPExperimentOptions, f"{__name__}.dmp"),
-    "report": Experiment(ReportConfig, f"{__name__}.report"),
-    "closed_loop": Experiment(ClosedLoopOptions, f"{__name__}.closed_loop"),
+    "scaling": Experiment(scaling.ScalingConfig, scaling.run),
+    "rollout": Experiment(rollout.RolloutConfig, rollout.run),
+    "generalization": Experiment(generalization.GeneralizationConfig, generalization.run),
+    "dmp": Experiment(dmp.DMPExperimentConfig, dmp.run),
+    "report": Experiment(report.ReportConfig, report.run),
+    "closed_loop": Experiment(closed_loop.ClosedLoopConfig, closed_loop.run),
 }
 """``evaluate.kind`` -> its entry (the ConfigStore schema is ``evaluate/<name>_schema``)."""
+
+add_schemas({("evaluate", f"{k}_schema"): v.config for k, v in EXPERIMENTS.items()})
+add_schemas({("report", "report_schema"): ReportScaleConfig})
 
 
 def available() -> list[str]:
@@ -58,8 +58,7 @@ def run(kind: str, config: Config, output_dir: str | Path) -> dict:
             f"{type(config.evaluate).__name__}, not {entry.config.__name__}: select them with "
             f"evaluate={kind} (or an experiment=<preset> that does)"
         )
-    module = importlib.import_module(entry.module)
-    return module.run(config, Path(output_dir))
+    return entry.run(config, Path(output_dir))
 
 
 __all__ = ["EXPERIMENTS", "Experiment", "available", "run"]

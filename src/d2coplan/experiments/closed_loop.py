@@ -25,18 +25,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import torch
-
-from ..evaluation import paired_bootstrap
+from ..evaluation import baseline_policies, compare, episode_rewards
 from ..io import atomic_write_text
 from ..paths import resolve_path
+from ..pipeline import world_of
+from ..regimes.run import load_dmp
+from ..rl.actor import GreedyPolicy, imitation_net
+from ..rl.ppo import load_imitation, load_rl_planner
 from ..world import WorldConfig
 
 PLANNERS = ("random", "dg", "expert", "imitation", "rl")
 
 
 @dataclass
-class ClosedLoopOptions:
+class ClosedLoopConfig:
     """The ``evaluate`` node of ``experiment=closed_loop`` (unknown keys raise)."""
 
     kind: str = "closed_loop"
@@ -60,103 +62,24 @@ class ClosedLoopOptions:
             raise ValueError("evaluate.episodes must be >= 2 and evaluate.steps >= 1")
 
 
-@torch.no_grad()
-def episode_rewards(
-    world: WorldConfig,
-    policy: Any,
-    n_robots: int,
-    steps: int,
-    covered_once: bool,
-    episodes: int,
-    seed: int,
-) -> torch.Tensor:
-    """Team coverage per step of ``policy`` on ``episodes`` seeded episodes: float64 ``[E, T]``."""
-    from ..envs import CoverageEnv
-
-    env = CoverageEnv(
-        num_envs=episodes,
-        n_robots=n_robots,
-        world=world,
-        max_steps=steps,
-        covered_once=covered_once,
-        seed=seed,
-    )
-    env.set_seed(seed)
-    r = env.rollout(steps, policy)
-    return r["next", "agents", "reward"][..., 0, 0].double()  # team reward, [E, T]
+ClosedLoopOptions = ClosedLoopConfig
+"""Former name of :class:`ClosedLoopConfig`."""
 
 
-def baseline_policies(
-    world: WorldConfig, covered_once: bool, names: list[str], seed: int = 0
-) -> dict[str, Any]:
-    """TorchRL policies for ``random``, ``dg`` (agents' keys only) and ``expert`` (privileged)."""
-    from ..envs import (
-        TARGETS_KEY,
-        UNCOVERED_KEY,
-        DecentralizedPolicy,
-        PlannerPolicy,
-        RandomPolicy,
-    )
-    from ..planners import DecentralizedGreedy, Expert
-
-    out: dict[str, Any] = {}
-    for name in names:
-        if name == "random":
-            out[name] = RandomPolicy(seed)
-        elif name == "dg":
-            out[name] = DecentralizedPolicy(
-                DecentralizedGreedy(world), world, covered_once=covered_once
-            )
-        elif name == "expert":
-            key = UNCOVERED_KEY if covered_once else TARGETS_KEY
-            out[name] = PlannerPolicy(Expert(world), world, key)
-    return out
-
-
-def compare(
-    per_step: dict[str, torch.Tensor],
-    against: str,
-    others: list[str],
-    reference: str = "expert",
-    n_boot: int = 2000,
-) -> dict[str, Any]:
-    """Means and paired intervals of ``against - other`` per episode, in Expert points.
-
-    ``per_step``: name -> float ``[E, T]``. Returns ``{"mean": {name: coverage}, "ratio":
-    {name: % of reference}, "diff": {other: {"mean", "low", "high", "n"} in points}}``.
-    """
-    cum = {k: v.sum(1) for k, v in per_step.items()}
-    ref = cum.get(reference)
-    out: dict[str, Any] = {"mean": {k: float(v.mean()) for k, v in cum.items()}}
-    if ref is None:
-        return out
-    scale = 100.0 / float(ref.mean().clamp_min(1e-9))
-    out["ratio"] = {k: float(v.mean()) * scale for k, v in cum.items()}
-    if against in cum:
-        out["diff"] = {
-            o: paired_bootstrap(cum[against] * scale, cum[o] * scale, n_boot=n_boot)
-            for o in others
-            if o in cum and o != against
-        }
-    return out
-
-
-def closed_loop_options(node: Any) -> ClosedLoopOptions:
+def closed_loop_options(node: Any) -> ClosedLoopConfig:
     """The typed options (``config.evaluate`` already is; a plain mapping is checked here)."""
-    if isinstance(node, ClosedLoopOptions):
+    if isinstance(node, ClosedLoopConfig):
         return node
-    return ClosedLoopOptions(**dict(node or {}))
+    return ClosedLoopConfig(**dict(node or {}))
 
 
-def _learned(cfg: Any, world: WorldConfig, opts: ClosedLoopOptions, cov: bool) -> dict[str, Any]:
-    from ..regimes.run import load_dmp
-    from ..rl.actor import GreedyPolicy, imitation_net
-    from ..rl.ppo import load_imitation, load_rl_planner
+def _learned(cfg: Any, world: WorldConfig, opts: ClosedLoopConfig, cov: bool) -> dict[str, Any]:
 
     out: dict[str, Any] = {}
     path = getattr(getattr(cfg, "planner", None), "checkpoint", None)  # typed Config or mapping
     if "imitation" in opts.planners and path:
-        model = load_imitation(resolve_path(path), world)
+        trusted = getattr(cfg.planner, "trusted_modules", ())
+        model = load_imitation(resolve_path(path), world, trusted)
         use_dmp = world.moving and opts.dmp_checkpoint
         dmp = load_dmp(resolve_path(opts.dmp_checkpoint)) if use_dmp else None
         out["imitation"] = GreedyPolicy(imitation_net(model, world, cov, dmp=dmp), cov)
@@ -173,12 +96,11 @@ def _learned(cfg: Any, world: WorldConfig, opts: ClosedLoopOptions, cov: bool) -
 
 def run(cfg: Any, output_dir: str | Path) -> dict[str, Any]:
     """Every setting x planner on the same seeded episodes; table, JSON and plot."""
-    from ..hydra_config import world_config
 
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
     opts = closed_loop_options(cfg.evaluate)
-    base = world_config(cfg.world)
+    base = world_of(cfg.world)
     results: list[dict[str, Any]] = []
     curves: dict[str, dict[str, list[float]]] = {}
     for moving in opts.moving:
@@ -210,7 +132,7 @@ def run(cfg: Any, output_dir: str | Path) -> dict[str, Any]:
     return {"results": results, "files": {k: str(v) for k, v in files.items()}}
 
 
-def markdown_table(results: list[dict[str, Any]], opts: ClosedLoopOptions) -> str:
+def markdown_table(results: list[dict[str, Any]], opts: ClosedLoopConfig) -> str:
     """One row per setting: mean episode coverage per planner (% of Expert) and paired diffs."""
     names = [p for p in PLANNERS if any(p in r["mean"] for r in results)]
     lines = [

@@ -26,14 +26,15 @@ from typing import TYPE_CHECKING, Any
 import torch
 from matplotlib.figure import Figure
 
+from ..config.loader import compose_config, override, patched
 from ..evaluation import paired_bootstrap
-from ..hydra_config import compose_config, override, patched
 from ..io import atomic_write_text
 from ..mappers import DMPMapperConfig
+from ..pipeline import build_model, resolve_device, starting_planner, world_of
 from ..regimes import REGIMES, RegimeConfig, make_context, pretrain_planner, run_context
 
 if TYPE_CHECKING:
-    from ..configs import Config
+    from ..config.types import Config
 
 log = logging.getLogger(__name__)
 
@@ -56,7 +57,7 @@ LABELS = {
 
 
 @dataclass
-class DMPExperimentOptions:
+class DMPExperimentConfig:
     """``conf/evaluate/dmp.yaml``: the regimes run on one dataset (checked when built)."""
 
     kind: str = "dmp"
@@ -75,7 +76,11 @@ class DMPExperimentOptions:
             )
 
 
-def regime_config(config: Config, name: str, opts: DMPExperimentOptions) -> RegimeConfig:
+DMPExperimentOptions = DMPExperimentConfig
+"""Former name of :class:`DMPExperimentConfig`."""
+
+
+def regime_config(config: Config, name: str, opts: DMPExperimentConfig) -> RegimeConfig:
     """The typed config of regime ``name`` (``conf/regime/<name>.yaml``, composed through Hydra
     with the run's ``data.cache_dir``) with the experiment's shared data and pre-training stage and
     ``evaluate.overrides[name]``."""
@@ -91,11 +96,9 @@ def regime_config(config: Config, name: str, opts: DMPExperimentOptions) -> Regi
 
 
 def regime_context(
-    config: Config, name: str, opts: DMPExperimentOptions, output_dir: Path, data
+    config: Config, name: str, opts: DMPExperimentConfig, output_dir: Path, data
 ) -> Any:
     """The :class:`~d2coplan.regimes.RegimeContext` of regime ``name`` on the run's world/planner."""
-    from ..pipeline import build_model, resolve_device, world_of
-    from ..regimes.pretrained import starting_planner
 
     world, planner = world_of(config.world), config.planner
     regime = regime_config(config, name, opts)
@@ -166,7 +169,7 @@ def run(config: Config, output_dir: str | Path) -> dict[str, Any]:
     """Run the regimes on one dataset, draw Fig. 6/7, write and print ``results.md``."""
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
-    opts: DMPExperimentOptions = config.evaluate
+    opts: DMPExperimentConfig = config.evaluate
     results: dict[str, dict[str, Any]] = {}
     per_scene: dict[str, dict[str, list[float]]] = {}
     shared_planner: torch.nn.Module | None = None

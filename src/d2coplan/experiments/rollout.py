@@ -23,12 +23,16 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 
+from ..envs import NEXT_TARGETS_KEY, TARGETS_KEY, UNCOVERED_KEY, CoverageEnv, PlannerPolicy
 from ..io import atomic_write_text
 from ..paths import resolve_path
 from ..pipeline import world_of
+from ..planners import make_planner, planner_file
+from ..plotting import COLORS, LABELS
+from ..world import Scenes, chosen_footprints
 
 if TYPE_CHECKING:
-    from ..configs import Config
+    from ..config.types import Config
 
 log = logging.getLogger(__name__)
 
@@ -36,7 +40,7 @@ PLANNERS = ("expert", "dg", "random", "d2coplan", "oracle")
 
 
 @dataclass
-class RolloutOptions:
+class RolloutConfig:
     """``conf/evaluate/rollout.yaml``: closed-loop episodes (checked when built)."""
 
     kind: str = "rollout"
@@ -64,49 +68,51 @@ class RolloutOptions:
             )
 
 
-def make_policies(config: Config, world, opts: RolloutOptions) -> tuple[dict[str, Any], list[str]]:
+RolloutOptions = RolloutConfig
+"""Former name of :class:`RolloutConfig`."""
+
+
+def make_policies(config: Config, world, opts: RolloutConfig) -> tuple[dict[str, Any], list[str]]:
     """One :class:`PlannerPolicy` per planner name, and notes on the planners that were skipped."""
-    from ..envs import NEXT_TARGETS_KEY, TARGETS_KEY, UNCOVERED_KEY, PlannerPolicy
-    from ..planners import DecentralizedGreedy, Expert, RandomPlanner
 
     key = UNCOVERED_KEY if opts.covered_once else TARGETS_KEY
     policies, notes = {}, []
     for name in opts.planners:
         if name == "expert":
-            policies[name] = PlannerPolicy(Expert(world), world, key)
+            policies[name] = PlannerPolicy(make_planner("expert", world), world, key)
         elif name == "dg":
-            policies[name] = PlannerPolicy(DecentralizedGreedy(world), world, key)
+            policies[name] = PlannerPolicy(make_planner("dg", world), world, key)
         elif name == "random":
-            policies[name] = PlannerPolicy(RandomPlanner(world, seed=int(config.seed)), world, key)
+            policies[name] = PlannerPolicy(
+                make_planner("random", world, seed=int(config.seed)), world, key
+            )
         elif name == "oracle":
             if not world.moving:
                 notes.append("oracle skipped: it needs moving targets (world.moving=true)")
                 continue
             okey = UNCOVERED_KEY if opts.covered_once else NEXT_TARGETS_KEY
-            policies[name] = PlannerPolicy(Expert(world), world, okey)
+            policies[name] = PlannerPolicy(make_planner("expert", world), world, okey)
         elif name == "d2coplan":
             path = getattr(config.planner, "checkpoint", None)
             if path is None:
                 notes.append("d2coplan skipped: no planner.checkpoint given")
                 continue
-            from ..planners.learned import LearnedPlanner
 
             path = resolve_path(path)
-            if not path.is_file():
+            if not planner_file(path).is_file():
                 raise FileNotFoundError(f"planner.checkpoint={path} does not exist")
-            policies[name] = PlannerPolicy(
-                LearnedPlanner.from_checkpoint(path, world_config=world), world, key
-            )
+            trusted = config.planner.trusted_modules
+            learned = make_planner("d2coplan", world, checkpoint=path, trusted_modules=trusted)
+            policies[name] = PlannerPolicy(learned, world, key)
     return policies, notes
 
 
 def run(config: Config, output_dir: str | Path) -> dict[str, Any]:
     """Roll out every planner on the same seeded episodes; table, CSV, PNGs into ``output_dir``."""
-    from ..envs import CoverageEnv
 
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
-    opts: RolloutOptions = config.evaluate
+    opts: RolloutConfig = config.evaluate
     world = world_of(config.world)
     policies, notes = make_policies(config, world, opts)
     for note in notes:
@@ -181,7 +187,7 @@ def summary_rows(per_step: dict[str, torch.Tensor]) -> list[dict[str, Any]]:
     return rows
 
 
-def markdown_table(rows: list[dict[str, Any]], opts: RolloutOptions) -> str:
+def markdown_table(rows: list[dict[str, Any]], opts: RolloutConfig) -> str:
     """Cumulative coverage per planner as a markdown table."""
     what = "targets covered once per episode" if opts.covered_once else "targets covered per step"
     lines = [
@@ -212,11 +218,9 @@ def _csv_text(per_step: dict[str, torch.Tensor]) -> str:
     return buf.getvalue()
 
 
-def coverage_figure(path: Path, per_step: dict[str, torch.Tensor], opts: RolloutOptions) -> Path:
+def coverage_figure(path: Path, per_step: dict[str, torch.Tensor], opts: RolloutConfig) -> Path:
     """Mean cumulative coverage over time per planner (band: ± one std over episodes); PNG."""
     from matplotlib.figure import Figure
-
-    from ..plotting import COLORS, LABELS
 
     fig = Figure(figsize=(6.5, 4.2), layout="constrained")
     ax = fig.subplots()
@@ -238,13 +242,11 @@ def coverage_figure(path: Path, per_step: dict[str, torch.Tensor], opts: Rollout
 
 
 def episode_figure(
-    path: Path, world, episode: dict[str, dict[str, torch.Tensor]], opts: RolloutOptions
+    path: Path, world, episode: dict[str, dict[str, torch.Tensor]], opts: RolloutConfig
 ) -> Path:
     """One row per planner, one column per snapshot step: targets, footprints and robots; PNG."""
     from matplotlib.figure import Figure
     from matplotlib.patches import Rectangle
-
-    from ..world import Scenes, chosen_footprints
 
     steps = [t for t in opts.snapshots if 0 <= t < opts.steps] or [0]
     names = list(episode)

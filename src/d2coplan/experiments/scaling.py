@@ -34,13 +34,17 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 
+from .. import plotting
 from ..io import atomic_write_text
 from ..paths import resolve_path
 from ..pipeline import resolve_device, train_planner, world_of
+from ..planners import make_planner, planner_file
+from ..planners.greedy import greedy_assign
 from ..seeds import stream_generator
+from ..world import adjacency, coverage, footprints, sample_scenes
 
 if TYPE_CHECKING:
-    from ..configs import Config
+    from ..config.types import Config
 
 log = logging.getLogger(__name__)
 
@@ -82,7 +86,6 @@ class ScalingConfig:
 
 def learned_planner(config: Config, output_dir: Path, world) -> tuple[Any, Path]:
     """D2CoPlan from ``planner.checkpoint`` (or trained now, see the module docstring)."""
-    from ..planners.learned import LearnedPlanner
 
     path = getattr(config.planner, "checkpoint", None)
     if path is None:
@@ -103,11 +106,15 @@ def learned_planner(config: Config, output_dir: Path, world) -> tuple[Any, Path]
             config.device,
         )
         path = metrics["checkpoint"]
-    path = resolve_path(path)
+    path = planner_file(resolve_path(path))
     if not path.is_file():
         raise FileNotFoundError(f"planner.checkpoint={path} does not exist")
     device = resolve_device(str(config.device))
-    return LearnedPlanner.from_checkpoint(path, world_config=world, device=device), path
+    trusted = config.planner.trusted_modules
+    planner = make_planner(
+        "d2coplan", world, checkpoint=path, device=device, trusted_modules=trusted
+    )
+    return planner, path
 
 
 def _in_batches(planner: Callable, scenes, batch_size: int) -> torch.Tensor:
@@ -123,8 +130,6 @@ def _time(fn: Callable[[], Any]) -> float:
 
 def dg_slowest_robot_s(world, scene) -> float:
     """Seconds of the slowest robot's own greedy over its 1-hop neighbourhood (one scene)."""
-    from ..planners.greedy import greedy_assign
-    from ..world import adjacency, footprints
 
     fp = footprints(world, scene)  # [1, N, A, 4]
     n = fp.shape[1]
@@ -164,9 +169,6 @@ def _quantile(x: torch.Tensor, q: float) -> float:
 
 def run(config: Config, output_dir: str | Path) -> dict[str, Any]:
     """Run the scaling experiment; writes CSV, markdown and PNGs into ``output_dir``."""
-    from .. import plotting
-    from ..planners import DecentralizedGreedy, Expert, RandomPlanner
-    from ..world import coverage, sample_scenes
 
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
@@ -176,14 +178,11 @@ def run(config: Config, output_dir: str | Path) -> dict[str, Any]:
     ns = [int(n) for n in ev.n_robots]
 
     planners: dict[str, Callable] = {
-        "expert": Expert(world),
-        "dg": DecentralizedGreedy(world),
-        "random": RandomPlanner(world, seed=int(config.seed)),
+        name: make_planner(name, world, seed=int(config.seed))
+        for name in ("expert", "dg", "random")
     }
     if "expert_loop" in names:
-        from ..planners.reference import expert_ref
-
-        planners["expert_loop"] = lambda scenes: expert_ref(world, scenes)
+        planners["expert_loop"] = make_planner("expert_loop", world)
     checkpoint = None
     if "d2coplan" in names:
         planners["d2coplan"], checkpoint = learned_planner(config, output_dir, world)

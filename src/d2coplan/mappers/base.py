@@ -22,7 +22,7 @@ from typing import Protocol, runtime_checkable
 import torch
 from torch import nn
 
-from ..data.batch import graph_batch
+from ..batch import graph_batch
 from ..world import Scenes, WorldConfig
 from ..world.motion import Episodes
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import nn
 
+from ..nn.dmp import DMP
 from ..world import Scenes, WorldConfig, local_map_masks
 from ..world.motion import Episodes, observation_history
 from ..world.windows import local_windows, plus_mask, windows_union
@@ -45,7 +46,6 @@ class DMPMapperConfig:
 
     def make_dmp(self, world: WorldConfig) -> nn.Module:
         """A fresh DMP for ``world`` (history length, window)."""
-        from ..nn.dmp import DMP
 
         window = world.step + world.sensing_range if self.crop else None
         return DMP(world.history, self.channels, self.kernel_size, window=window)

@@ -3,7 +3,7 @@
 from .base import PLANNERS, Planner, canonical_name, make_planner
 from .classical import DecentralizedGreedy, Expert, RandomPlanner
 from .greedy import box_sums, greedy_assign, summed_area
-from .learned import LearnedPlanner, check_world
+from .learned import LearnedPlanner, check_world, load_planner, planner_file, read_planner
 
 __all__ = [
     "PLANNERS",
@@ -16,6 +16,9 @@ __all__ = [
     "canonical_name",
     "check_world",
     "greedy_assign",
+    "load_planner",
     "make_planner",
+    "planner_file",
+    "read_planner",
     "summed_area",
 ]

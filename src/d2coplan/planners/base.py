@@ -11,6 +11,9 @@ import torch
 
 from ..nn.configs import HeadConfig
 from ..world import Scenes, WorldConfig
+from .classical import DecentralizedGreedy, Expert, RandomPlanner
+from .learned import LearnedPlanner
+from .reference import expert_ref
 
 
 @runtime_checkable
@@ -21,7 +24,7 @@ class Planner(Protocol):
 
 
 @dataclass
-class GNNSchema:
+class GNNConfig:
     """The aggregator: graph layers of these widths over the communication graph."""
 
     features: list[int] = field(default_factory=lambda: [512, 128])  # widths of the graph layers
@@ -40,14 +43,18 @@ class GNNSchema:
             raise ValueError(f"planner.gnn.k_hops={self.k_hops} is out of range; allowed: >= 0")
 
 
+GNNSchema = GNNConfig
+"""Former name of :class:`GNNConfig`."""
+
+
 @dataclass
-class D2CoPlanSchema:
+class D2CoPlanConfig:
     """``planner=d2coplan``: encoder -> graph layers -> head."""
 
     name: str = "d2coplan"  # registry key (gnn is an alias)
     checkpoint: str | None = None  # a trained planner.pt (evaluate, regimes); None: train one
     encoder: Any = "???"  # the planner/encoder group: a partial of an encoder class
-    gnn: GNNSchema = field(default_factory=GNNSchema)
+    gnn: GNNConfig = field(default_factory=GNNConfig)
     head: HeadConfig = field(default_factory=HeadConfig)
     dropout: float = 0.2  # dropout after the GNN
     trusted_modules: list[str] = field(
@@ -59,15 +66,23 @@ class D2CoPlanSchema:
             raise ValueError(f"planner.dropout={self.dropout} is out of range; allowed: [0, 1)")
 
 
+D2CoPlanSchema = D2CoPlanConfig
+"""Former name of :class:`D2CoPlanConfig`."""
+
+
 @dataclass
-class ClassicalPlannerSchema:
+class ClassicalPlannerConfig:
     """``planner=expert|dg|random``: planners without parameters."""
 
     name: str = "???"  # registry key
     checkpoint: str | None = None  # unused (kept so that every planner takes the same CLI)
 
 
-PLANNER_SCHEMAS: dict[str, type] = {"d2coplan": D2CoPlanSchema, "classical": ClassicalPlannerSchema}
+ClassicalPlannerSchema = ClassicalPlannerConfig
+"""Former name of :class:`ClassicalPlannerConfig`."""
+
+
+PLANNER_SCHEMAS: dict[str, type] = {"d2coplan": D2CoPlanConfig, "classical": ClassicalPlannerConfig}
 """ConfigStore schemas of ``conf/planner`` (``<key>_schema``)."""
 
 ALIASES = {"gnn": "d2coplan"}
@@ -75,7 +90,6 @@ ALIASES = {"gnn": "d2coplan"}
 
 
 def _learned(world: WorldConfig, checkpoint: str | None = None, **kw: Any) -> Planner:
-    from .learned import LearnedPlanner
 
     if checkpoint is None:
         raise ValueError("planner d2coplan needs a checkpoint (planner.checkpoint=PATH/planner.pt)")
@@ -83,14 +97,12 @@ def _learned(world: WorldConfig, checkpoint: str | None = None, **kw: Any) -> Pl
 
 
 def _expert_loop(world: WorldConfig, **_: Any) -> Planner:
-    from .reference import expert_ref
 
     return lambda scenes: expert_ref(world, scenes)
 
 
 def _classical(name: str) -> Callable[..., Planner]:
     def make(world: WorldConfig, seed: int = 0, **_: Any) -> Planner:
-        from .classical import DecentralizedGreedy, Expert, RandomPlanner
 
         cls = {"expert": Expert, "dg": DecentralizedGreedy, "random": RandomPlanner}[name]
         return cls(world, seed=seed) if name == "random" else cls(world)

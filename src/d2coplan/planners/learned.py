@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable
+from pathlib import Path
 from typing import Any
 
 import torch
 
+from ..batch import scenes_to_batch
 from ..nn.checkpoint import load_model
 from ..nn.model import D2CoPlan
+from ..paths import PLANNER_FILE
 from ..world import N_ACTIONS, Scenes, WorldConfig, check_scenes
 
 INPUT_FIELDS = ("grid", "step", "sensing_range", "comm_range", "graph_shift")
@@ -54,7 +57,6 @@ class LearnedPlanner:
     @torch.no_grad()
     def logits(self, scenes: Scenes) -> torch.Tensor:
         """Action logits of every robot: float ``[B, N, A]``."""
-        from ..data.batch import scenes_to_batch  # lazy: data imports the world only
 
         b, n = scenes.robots.shape[:2]
         if b == 0:  # nothing to plan; the encoder cannot reshape an empty batch
@@ -79,14 +81,48 @@ class LearnedPlanner:
         device: str | torch.device = "cpu",
         trusted_modules: Iterable[str] = (),
     ) -> LearnedPlanner:
-        """Load a ``planner.pt``; the world defaults to the one it was trained for, and a given
-        world must match it in every input-changing field (:data:`INPUT_FIELDS`)."""
-        model, extra = load_model(path, trusted_modules=trusted_modules)
-        saved = extra.get("world", extra.get("world_config"))
-        if world_config is None:
-            if saved is None:
-                raise ValueError(f"checkpoint {path} has no world; pass world_config explicitly")
-            world_config = WorldConfig.from_dict(saved)
-        elif saved is not None:
-            check_world(saved, world_config, f"checkpoint {path}", model.grid_free)
-        return cls(model, world_config, device)
+        """Load a ``planner.pt`` (or a run folder holding one) through :func:`read_planner`; the
+        world defaults to the one it was trained for."""
+        model, world = read_planner(path, world_config, trusted_modules)
+        return cls(model, world, device)
+
+
+def planner_file(path: str | os.PathLike) -> Path:
+    """``path`` itself, or ``path/planner.pt`` when ``path`` is a run folder."""
+    path = Path(path)
+    return path / PLANNER_FILE if path.is_dir() else path
+
+
+def read_planner(
+    path: str | os.PathLike, world: WorldConfig | None = None, trusted_modules: Iterable[str] = ()
+) -> tuple[D2CoPlan, WorldConfig]:
+    """``(model, world)`` of a ``planner.pt`` or a run folder: the one checkpoint loader.
+
+    ``trusted_modules`` names your own modules the checkpoint's spec may use (a custom layer). The
+    world defaults to the one recorded at training; a given ``world`` must match it, and the
+    model's own sizes (its spec's grid, step and sensing range), in every input-changing field
+    (:data:`INPUT_FIELDS`), else ``ValueError`` naming each field.
+    """
+    path = planner_file(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"planner checkpoint {path} does not exist (a .pt or a run folder)")
+    model, extra = load_model(path, trusted_modules=trusted_modules)
+    saved = extra.get("world", extra.get("world_config"))
+    if world is None:
+        if saved is None:
+            raise ValueError(f"checkpoint {path} has no world; pass the world explicitly")
+        world = WorldConfig.from_dict(saved)
+    elif saved is not None:
+        check_world(saved, world, f"checkpoint {path}", model.grid_free)
+    spec = model.spec or {}
+    sizes = {"grid": model.grid, **{k: spec[k] for k in ("step", "sensing_range") if k in spec}}
+    check_world(sizes, world, f"the network of checkpoint {path}", model.grid_free)
+    return model, world
+
+
+def load_planner(
+    path: str | os.PathLike, world: WorldConfig, trusted_modules: Iterable[str] = ()
+) -> D2CoPlan:
+    """A trained D2CoPlan from ``planner.pt`` (or its run folder), refused unless trained for
+    ``world``'s inputs (:func:`read_planner`)."""
+    return read_planner(path, world, trusted_modules)[0]

@@ -25,6 +25,10 @@ from ..nn.dmp import DMP
 from ..training import TrainConfig, fit
 from ..world import WorldConfig
 
+PRETRAIN_SOURCES = ("static", "episodes")
+"""``regime.pretrain_source``: the static planner of the run's config, or the regime's own
+pre-training on its episodes."""
+
 
 @dataclass
 class MovingDataConfig:
@@ -49,7 +53,6 @@ class RegimeConfig:
     pretrain_source: str = "static"  # separate/frozen without planner.checkpoint: static | episodes
 
     def __post_init__(self) -> None:
-        from .pretrained import PRETRAIN_SOURCES
 
         if self.pretrain_source not in PRETRAIN_SOURCES:
             raise ValueError(

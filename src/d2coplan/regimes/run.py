@@ -17,15 +17,12 @@ from ..io import atomic_write_json, atomic_write_text
 from ..mappers.dmp import DMPMapperConfig
 from ..nn.checkpoint import read_checkpoint, save_checkpoint, write_checkpoint
 from ..nn.dmp import DMP
+from ..paths import DMP_FILE, METRICS_FILE, PER_SCENE_FILE, PLANNER_FILE, resolve_path
 from ..training import TrainConfig
 from ..world import WorldConfig
 from .base import RegimeConfig, RegimeContext, Trained
+from .registry import REGIMES
 from .scoring import score
-
-METRICS_FILE = "metrics.json"
-PER_SCENE_FILE = "coverage_per_scene.json"
-DMP_FILE = "dmp.pt"
-PLANNER_FILE = "planner.pt"
 
 
 def make_context(
@@ -41,7 +38,6 @@ def make_context(
     pretrained_planner: nn.Module | None = None,
 ) -> RegimeContext:
     """A :class:`RegimeContext` from typed parts; ``data`` reuses an already loaded dataset."""
-    from ..paths import resolve_path
 
     world = moving_config(world)
     train = train or TrainConfig(progress=False)
@@ -102,7 +98,6 @@ def load_dmp(path: str | Path) -> DMP:
 
 def run_context(ctx: RegimeContext) -> tuple[dict[str, Any], Trained, dict[str, list[float]]]:
     """Run the regime of ``ctx``, score it, write ``metrics.json`` (+ per-episode coverage)."""
-    from . import REGIMES
 
     ctx.output_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()

@@ -8,7 +8,7 @@ import torch
 
 from ..mappers import DMPMapper, MappedPlanner, OracleMapper
 from ..nn.dmp import DMPPlanner, map_iou, weighted_map_loss
-from ..planners import DecentralizedGreedy, Expert
+from ..planners import make_planner
 from ..world import coverage
 from .base import RegimeContext, Trained
 
@@ -30,8 +30,8 @@ def score(
     oracle, dmp_mapper = OracleMapper(world), DMPMapper(dmp, world, o.threshold)
     bs = int(ctx.options.eval_batch_size)
     methods = {
-        "oracle_expert": MappedPlanner(oracle, Expert(world), world, bs),
-        "dmp_dg": MappedPlanner(dmp_mapper, DecentralizedGreedy(world), world, bs),
+        "oracle_expert": MappedPlanner(oracle, make_planner("expert", world), world, bs),
+        "dmp_dg": MappedPlanner(dmp_mapper, make_planner("dg", world), world, bs),
         "dmp_d2coplan": MappedPlanner(dmp_mapper, planner, world, bs),
         "oracle_d2coplan": MappedPlanner(oracle, planner, world, bs),
     }

@@ -14,6 +14,10 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from ..configs import config_dir, register_configs
+from ..nn import flush_denormals
+from ..paths import resolve_path
+from .config import RLConfig
+from .ppo import METRICS, train_rl
 
 register_configs()
 
@@ -21,10 +25,6 @@ register_configs()
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="rl")
 def main(cfg: DictConfig) -> float:
     """Hydra entry point; returns the RL planner's mean greedy evaluation coverage."""
-    from ..nn import flush_denormals
-    from ..paths import resolve_path
-    from .config import RLConfig
-    from .ppo import METRICS, train_rl
 
     flush_denormals()  # subnormal weights of trained models are slow on the CPU (d2coplan.nn.perf)
     run = OmegaConf.to_object(cfg)

@@ -30,8 +30,10 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
 
+from ..nn.encoder import CropMapEncoder
 from ..nn.model import D2CoPlan
 from ..world import WorldConfig, to_edge_index
+from ..world.windows import plus_mask
 
 WINDOW_KEY = ("agents", "window")
 HISTORY_KEY = ("agents", "window_history")
@@ -131,7 +133,6 @@ class D2CoPlanNet(nn.Module):
                     f"the DMP reads {dmp.in_channels} history channels but world.history="
                     f"{world.history}"
                 )
-            from ..world.windows import plus_mask
 
             self.grid = int(world.grid)
             self.register_buffer("plus", plus_mask(world), persistent=False)
@@ -307,8 +308,6 @@ def imitation_net(
     behind a copy of ``dmp`` when given (moving targets: a regime run's DMP + planner pair)."""
     if model is None:
         import functools
-
-        from ..nn.encoder import CropMapEncoder
 
         torch.manual_seed(int(seed))
         model = D2CoPlan(

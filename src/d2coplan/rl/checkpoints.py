@@ -3,19 +3,24 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 
-from ..nn.checkpoint import read_checkpoint, write_checkpoint
+from ..nn.checkpoint import load_state_dict_checked, read_checkpoint, write_checkpoint
+from ..nn.dmp import DMP
 from ..nn.model import D2CoPlan
+from ..planners import load_planner
+from ..regimes.run import DMP_FILE, PLANNER_FILE
 from ..world import WorldConfig
 from .actor import D2CoPlanNet
 
 
-def load_imitation(path: str | Path, world: WorldConfig) -> D2CoPlan:
+def load_imitation(
+    path: str | Path, world: WorldConfig, trusted_modules: Iterable[str] = ()
+) -> D2CoPlan:
     """The imitation D2CoPlan of a ``planner.pt`` (world fields checked like the planner loader)."""
-    from ..planners.learned import LearnedPlanner
 
-    return LearnedPlanner.from_checkpoint(path, world_config=world).model
+    return load_planner(path, world, trusted_modules)
 
 
 def imitation_files(
@@ -25,7 +30,6 @@ def imitation_files(
     (a regime run's holds ``planner.pt`` and ``dmp.pt``; its ``dmp.pt`` is used for moving targets
     unless ``dmp_checkpoint`` names another). Raises before any work when a file is missing or a
     DMP is asked for static targets."""
-    from ..regimes.run import DMP_FILE, PLANNER_FILE
 
     planner = Path(checkpoint) if checkpoint else None
     dmp = Path(dmp_checkpoint) if dmp_checkpoint else None
@@ -47,8 +51,6 @@ def imitation_files(
 def load_rl_planner(path: str | Path) -> tuple[D2CoPlanNet, dict]:
     """``(D2CoPlanNet, extra)`` of an ``rl_planner.pt`` (extra holds ``covered_once``, world...);
     with the DMP it was fine-tuned behind, when it had one."""
-    from ..nn.checkpoint import load_state_dict_checked
-    from ..nn.dmp import DMP
 
     ck = read_checkpoint(path, "rl_planner")
     model = D2CoPlan.from_spec(ck["spec"])

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
 
+from ..world import WorldConfig
 from .actor import ALGORITHMS
 
 INITS = ("imitation", "scratch")
@@ -56,7 +56,7 @@ class PPOConfig:
 class RLConfig:
     """The top-level config of ``python -m d2coplan.rl`` (``conf/rl.yaml``)."""
 
-    world: Any = "???"  # the world group (conf/world), typed by world_schema
+    world: WorldConfig = "???"  # the world group (conf/world), typed by world_schema
     algorithm: str = "mappo"  # mappo (centralized critic) | ippo (per-robot critic)
     reward: str = "team"  # team | marginal
     covered_once: bool = True  # a target counts once per episode

@@ -30,9 +30,11 @@ import torch
 
 from ..io import atomic_write_text
 from ..nn.checkpoint import read_checkpoint, write_checkpoint
+from ..paths import CURVE_FILE, LAST_FILE, METRICS_FILE, RL_PLANNER_FILE
+from ..pipeline import world_of
 from ..progress import progress
 from ..regimes.run import load_dmp
-from ..world import WorldConfig
+from ..training.loggers import LOG_DIR, make_logger
 from .actor import (
     ACTION_KEY,
     LOG_PROB_KEY,
@@ -49,71 +51,18 @@ from .checkpoints import (  # noqa: F401  (re-exported: ppo's public names)
     save_rl_planner,
 )
 from .config import RLConfig
+from .env import (
+    EPISODE_REWARD_KEY,
+    REWARD_KEY,
+    greedy_coverage,
+    iteration_seed,
+    make_env,
+    reward_scale,
+    team_coverage,
+)
+from .report import final_evaluation, learning_curve
 
-REWARD_KEY = ("agents", "reward")
-EPISODE_REWARD_KEY = ("agents", "episode_reward")
-LAST, PLANNER, METRICS, CURVE = "last.pt", "rl_planner.pt", "metrics.json", "learning_curve.png"
-
-
-def iteration_seed(seed: int, i: int) -> int:
-    """The seed of iteration ``i`` (env episodes, action sampling, minibatches)."""
-    return int(seed) * 1_000_003 + 7919 * int(i) + 1
-
-
-def make_env(cfg: RLConfig, world: WorldConfig, num_envs: int, seed: int, scale: float) -> Any:
-    """``TransformedEnv(CoverageEnv, RewardSum (raw episode reward) + RewardScaling)``."""
-    from torchrl.envs import Compose, RewardScaling, RewardSum, TransformedEnv
-
-    from ..envs import CoverageEnv
-
-    base = CoverageEnv(
-        num_envs=num_envs,
-        n_robots=cfg.n_robots,
-        world=world,
-        max_steps=cfg.max_steps,
-        reward=cfg.reward,
-        covered_once=cfg.covered_once,
-        seed=seed,
-    )
-    return TransformedEnv(
-        base,
-        Compose(
-            RewardSum(in_keys=[REWARD_KEY], out_keys=[EPISODE_REWARD_KEY]),
-            RewardScaling(loc=0.0, scale=scale, in_keys=[REWARD_KEY]),
-        ),
-    )
-
-
-def reward_scale(cfg: RLConfig, world: WorldConfig) -> float:
-    """``ppo.reward_scale``, or ``1 / (n_robots * step)`` by default (O(1) rewards per step)."""
-    if cfg.ppo.reward_scale > 0:
-        return float(cfg.ppo.reward_scale)
-    per_robot = 1 if cfg.reward == "marginal" else cfg.n_robots
-    return 1.0 / float(per_robot * world.step)
-
-
-def team_coverage(episode_reward: torch.Tensor, reward: str) -> torch.Tensor:
-    """Team coverage per episode from per-robot episode rewards ``[E, N, 1]``: float ``[E]``."""
-    r = episode_reward[..., 0]
-    return r[..., 0] if reward == "team" else r.sum(-1)
-
-
-@torch.no_grad()
-def greedy_coverage(
-    cfg: RLConfig, world: WorldConfig, policy: Any, episodes: int, seed: int
-) -> torch.Tensor:
-    """Team coverage per step of ``policy`` on ``episodes`` seeded episodes: float64 ``[E, T]``."""
-    from ..experiments.closed_loop import episode_rewards
-
-    return episode_rewards(
-        world,
-        policy,
-        n_robots=cfg.n_robots,
-        steps=cfg.max_steps,
-        covered_once=cfg.covered_once,
-        episodes=episodes,
-        seed=seed,
-    )
+LAST, PLANNER, METRICS, CURVE = LAST_FILE, RL_PLANNER_FILE, METRICS_FILE, CURVE_FILE
 
 
 def _expand_done(data: Any) -> None:
@@ -131,16 +80,13 @@ def train_rl(cfg: RLConfig, out_dir: str | Path) -> dict[str, Any]:
     from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
     from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
-    from ..hydra_config import world_config
-    from ..training.loggers import LOG_DIR, make_logger
-
     warnings.filterwarnings("ignore", message="You requested advantage normalization")
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if cfg.threads:
         torch.set_num_threads(int(cfg.threads))
-    world = world_config(cfg.world)
+    world = world_of(cfg.world)
     planner_file, dmp_file = imitation_files(
         cfg.checkpoint if cfg.init == "imitation" else None, cfg.dmp_checkpoint, world
     )
@@ -309,12 +255,9 @@ def train_rl(cfg: RLConfig, out_dir: str | Path) -> dict[str, Any]:
         "config": dataclasses.asdict(cfg) if dataclasses.is_dataclass(cfg) else {},
     }
     if stop == iters and cfg.eval_episodes > 0:
-        from .report import final_evaluation
-
         metrics["evaluation"] = final_evaluation(cfg, world, net, imit, dmp)
     metrics["wall_s"] = time.perf_counter() - t0
     atomic_write_text(json.dumps(metrics, indent=2, default=str) + "\n", out / METRICS)
-    from .report import learning_curve
 
     learning_curve(out / CURVE, history, metrics.get("evaluation"))
     return metrics

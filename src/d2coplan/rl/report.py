@@ -8,10 +8,13 @@ from typing import Any
 import torch
 from torch import nn
 
+from ..envs import TARGETS_KEY
+from ..evaluation import baseline_policies, compare
 from ..nn.model import D2CoPlan
 from ..world import WorldConfig
 from .actor import D2CoPlanNet, GreedyPolicy, imitation_net
 from .config import RLConfig
+from .env import greedy_coverage, make_env
 
 
 def final_evaluation(
@@ -23,8 +26,6 @@ def final_evaluation(
 ) -> dict[str, Any]:
     """Greedy RL vs imitation (behind ``dmp`` when given), DG and Expert (per step) on the same
     seeded episodes, paired."""
-    from ..experiments.closed_loop import baseline_policies, compare
-    from .ppo import greedy_coverage
 
     pols = baseline_policies(world, cfg.covered_once, ["expert", "dg"], seed=cfg.seed)
     if imit is not None:
@@ -46,8 +47,6 @@ def final_evaluation(
 def episode_targets(cfg: RLConfig, world: WorldConfig, episodes: int, seed: int) -> torch.Tensor:
     """Targets per evaluation episode (static scenes: with ``covered_once`` no planner covers
     more): float64 ``[E]``, on the episodes of :func:`~d2coplan.rl.ppo.greedy_coverage`."""
-    from ..envs import TARGETS_KEY
-    from .ppo import make_env
 
     env = make_env(cfg, world, episodes, seed, 1.0)
     env.set_seed(seed)

@@ -33,6 +33,7 @@ from torch import nn
 
 from ..distributed import Dist, all_sum, barrier, gather
 from ..nn.checkpoint import read_checkpoint, write_checkpoint
+from ..paths import BEST_FILE, LAST_FILE
 from ..progress import progress
 from .config import TrainConfig
 from .loggers import LOG_DIR, make_logger
@@ -42,7 +43,7 @@ from .resume import check_resumable, stretched_schedule
 log = logging.getLogger(__name__)
 
 
-BEST, LAST = "best.pt", "last.pt"
+BEST, LAST = BEST_FILE, LAST_FILE
 
 
 @dataclass

@@ -17,7 +17,6 @@ from .geometry import (
     union_mask,
 )
 from .graph import (
-    adjacency,
     graph_shift,
     lambda_max,
     shift_operator,
@@ -40,6 +39,7 @@ from .motion import (
 )
 from .neighbors import (
     SPARSE_MIN_ROBOTS,
+    adjacency,
     cell_list_pairs,
     neighbor_edges,
     padded_neighbors,

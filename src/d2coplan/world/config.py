@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
@@ -64,7 +64,7 @@ def _check_sigmas(value: Any) -> tuple[float, ...]:
     return sig
 
 
-@dataclass(frozen=True)
+@dataclass(unsafe_hash=True)  # not frozen: Hydra types the world group with it (read-only nodes)
 class WorldConfig:
     """Geometry and randomness of one coverage scene (SPEC "The world"); defaults are the paper's.
 
@@ -86,11 +86,8 @@ class WorldConfig:
     max_speed: int = 2  # moving targets: integer velocity per axis in [-v, v]
     shared_velocity: bool = False  # moving targets: one velocity for all targets of a scene
     history: int = 3  # moving targets: observed steps stacked for the map predictor
-    extra: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
-        if self.extra:
-            raise TypeError(f"unknown WorldConfig field(s): {sorted(self.extra)}")
         _check_int("grid", self.grid, 1)
         _check_int("sensing_range", self.sensing_range, 0)
         _check_int("step", self.step, 0)
@@ -130,7 +127,6 @@ class WorldConfig:
     def to_dict(self) -> dict[str, Any]:
         """Plain-dict view (used as part of dataset cache keys)."""
         d = asdict(self)
-        d.pop("extra")
         d["sigmas"] = list(d["sigmas"])
         return d
 
@@ -139,8 +135,9 @@ class WorldConfig:
         """Build from a mapping (e.g. a Hydra node); unknown keys raise ``TypeError`` naming them."""
         d = dict(d)
         d.pop("_target_", None)
-        known = {f for f in cls.__dataclass_fields__ if f != "extra"}
-        unknown = {k: d.pop(k) for k in list(d) if k not in known}
+        unknown = sorted(k for k in d if k not in cls.__dataclass_fields__)
+        if unknown:
+            raise TypeError(f"unknown WorldConfig field(s): {unknown}")
         if isinstance(d.get("sigmas"), list):
             d["sigmas"] = tuple(d["sigmas"])
-        return cls(**d, extra=unknown)
+        return cls(**d)

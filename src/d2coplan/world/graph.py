@@ -11,17 +11,8 @@ from __future__ import annotations
 import torch
 
 from .config import WorldConfig
+from .neighbors import adjacency, neighbor_edges
 from .scenes import Scenes
-
-
-def adjacency(config: WorldConfig, robots: Scenes | torch.Tensor) -> torch.Tensor:
-    """Robots i != j are neighbours when their Euclidean distance is <= comm_range: bool ``[B, N, N]``."""
-    r = robots.robots if isinstance(robots, Scenes) else robots
-    pos = r.to(torch.float64)
-    dist = torch.cdist(pos, pos)
-    n = r.shape[-2]
-    eye = torch.eye(n, dtype=torch.bool, device=r.device)
-    return (dist <= float(config.comm_range)) & ~eye
 
 
 def graph_shift(adj: torch.Tensor, kind: str = "spectral") -> torch.Tensor:
@@ -218,8 +209,6 @@ def sparse_shift_operator(
     Robots ``[B, N, 2]``; equals ``to_edge_index(shift_operator(config, robots))`` (same edges, same
     order, weights up to float rounding). ``method`` is :func:`~d2coplan.world.neighbors.neighbor_edges`'s.
     """
-    from .neighbors import neighbor_edges
-
     r = robots.robots if isinstance(robots, Scenes) else robots
     b, n = r.shape[:2]
     edge_index = neighbor_edges(config, r, method)

@@ -35,6 +35,16 @@ def _within(pi: torch.Tensor, pj: torch.Tensor, radius: float) -> torch.Tensor:
     return d <= float(radius)
 
 
+def adjacency(config: WorldConfig, robots: Scenes | torch.Tensor) -> torch.Tensor:
+    """Robots i != j are neighbours when their Euclidean distance is <= comm_range: bool ``[B, N, N]``."""
+    r = robots.robots if isinstance(robots, Scenes) else robots
+    pos = r.to(torch.float64)
+    dist = torch.cdist(pos, pos)
+    n = r.shape[-2]
+    eye = torch.eye(n, dtype=torch.bool, device=r.device)
+    return (dist <= float(config.comm_range)) & ~eye
+
+
 def cell_list_pairs(
     positions: torch.Tensor, radius: float, max_pairs: int = 1 << 22
 ) -> torch.Tensor:
@@ -92,8 +102,6 @@ def cell_list_pairs(
 
 def dense_pairs(config: WorldConfig, robots: Scenes | torch.Tensor) -> torch.Tensor:
     """The same edge list as :func:`cell_list_pairs` from the dense ``adjacency`` (cdist): ``[2, E]``."""
-    from .graph import adjacency
-
     adj = adjacency(config, robots)
     n = adj.shape[-1]
     b, i, j = adj.nonzero(as_tuple=True)

@@ -3,7 +3,7 @@
 # Run: python -m d2coplan.evaluate experiment=generalization_robots [data=paper train=paper ...]
 # A Hydra multirun (one job per training team size); each job trains or reuses its checkpoint
 # (d2coplan.reuse) and scores its row; the callback assembles table.md / table.csv / table.png in the
-# sweep dir and prints the table. Options: d2coplan.experiments.generalization.GeneralizationOptions.
+# sweep dir and prints the table. Options: d2coplan.experiments.generalization.GeneralizationConfig.
 defaults:
   - override /evaluate: generalization  # conf/evaluate/generalization.yaml (axis n_robots)
 

@@ -1,5 +1,5 @@
 # Differentiable map predictor (DMP): each robot's last world.history local maps in, the next-step
-# occupancy probability inside its window out (fields of d2coplan.regimes.DMPOptions).
+# occupancy probability inside its window out (fields of d2coplan.mappers.DMPMapperConfig).
 defaults:
   - dmp_schema  # typed schema: misspelt or ill-typed keys fail at composition
   - _self_

@@ -3,7 +3,7 @@
 # The default is the recipe measured to reach DG (README "What the default run gives"); the
 # paper's network is experiment=paper (full-map CNN encoder, graph filter [512, 128]).
 defaults:
-  - d2coplan_schema  # typed schema (d2coplan.planners.base.D2CoPlanSchema)
+  - d2coplan_schema  # typed schema (d2coplan.planners.base.D2CoPlanConfig)
   - encoder: counts  # map encoder: counts (exact footprint counts) | crop (CNN on the window) | full (paper)
   - gnn/layer: greedy  # graph layer: greedy | offset | graph_filter (paper) | tag | gcn | gat | sage
   - gnn/edges: pair_overlaps  # edge features for layers taking edge_attr: pair_overlaps | null

@@ -1,7 +1,7 @@
 # frozen: the planner is pre-trained (planner.checkpoint, else the static run's planner, else
 # pre-trained on the episodes' truth maps: pretrain_source) and frozen; only the DMP learns, from the
 # unweighted action cross-entropy vs Expert labels back-propagated through the frozen planner
-# (fields of d2coplan.regimes.RegimeOptions).
+# (fields of d2coplan.regimes.frozen.FrozenConfig).
 defaults:
   - frozen_schema  # typed schema: misspelt or ill-typed keys fail at composition
   - _self_

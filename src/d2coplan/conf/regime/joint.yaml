@@ -1,5 +1,5 @@
 # joint: DMP and planner trained together from scratch on the action loss through the chain
-# DMP -> planner (fields of d2coplan.regimes.RegimeOptions).
+# DMP -> planner (fields of d2coplan.regimes.joint.JointConfig).
 defaults:
   - joint_schema  # typed schema: misspelt or ill-typed keys fail at composition
   - _self_

@@ -1,6 +1,6 @@
 # separate: the planner learns from the action loss on ground-truth maps (planner.checkpoint, else
 # the static run's planner, else pre-trained on the episodes' truth maps: pretrain_source), the DMP
-# from the weighted map loss; the two are composed afterwards (d2coplan.regimes.RegimeOptions).
+# from the weighted map loss; the two are composed afterwards (d2coplan.regimes.separate.SeparateConfig).
 defaults:
   - separate_schema  # typed schema: misspelt or ill-typed keys fail at composition
   - _self_

@@ -12,6 +12,7 @@ from __future__ import annotations
 from .rows import (
     AXES,
     BASELINES,
+    GeneralizationConfig,
     GeneralizationOptions,
     evaluate_cell,
     evaluate_row,
@@ -37,6 +38,7 @@ __all__ = [
     "BASELINES",
     "PAPER",
     "ROW_FILE",
+    "GeneralizationConfig",
     "GeneralizationOptions",
     "GeneralizationTable",
     "baseline_table",

@@ -28,12 +28,14 @@ import torch
 
 from ...evaluation import paired_bootstrap
 from ...io import atomic_write_text
-from ...pipeline import world_of
+from ...pipeline import train_or_reuse, world_of
+from ...planners import make_planner
 from ...seeds import stream_generator
+from ...world import coverage, sample_scenes
 from .table import ROW_FILE, markdown_table
 
 if TYPE_CHECKING:
-    from ...configs import Config
+    from ...config.types import Config
 
 log = logging.getLogger(__name__)
 
@@ -42,7 +44,7 @@ BASELINES = ("dg", "random")
 
 
 @dataclass
-class GeneralizationOptions:
+class GeneralizationConfig:
     """``conf/evaluate/generalization.yaml`` (``experiment=generalization_*``), checked when built."""
 
     kind: str = "generalization"
@@ -68,6 +70,10 @@ class GeneralizationOptions:
         self.test = [cast(v) for v in self.test]
 
 
+GeneralizationOptions = GeneralizationConfig
+"""Former name of :class:`GeneralizationConfig`."""
+
+
 def train_value(config: Config, axis: str) -> float:
     """The value of ``axis`` that the planner of ``config`` is trained on."""
     return int(config.data.n_robots) if axis == "n_robots" else float(config.world.density)
@@ -80,21 +86,15 @@ def _test_generator(seed: int, axis: str, value: float) -> torch.Generator:
 
 @torch.no_grad()
 def evaluate_cell(
-    planner: Any, world: Any, n_robots: int, opts: GeneralizationOptions, value: float
+    planner: Any, world: Any, n_robots: int, opts: GeneralizationConfig, value: float
 ) -> dict[str, Any]:
     """Coverage of D2CoPlan (and baselines) relative to Expert on one test setting."""
-    from ...planners import DecentralizedGreedy, Expert, RandomPlanner
-    from ...world import coverage, sample_scenes
 
     scenes = sample_scenes(
         world, opts.trials, n_robots, _test_generator(opts.seed, opts.axis, value)
     )
-    others = {
-        "dg": DecentralizedGreedy(world),
-        "random": RandomPlanner(world, seed=opts.seed),
-    }
-    planners = {"expert": Expert(world), "d2coplan": planner}
-    planners.update({b: others[b] for b in opts.baselines})
+    planners = {"expert": make_planner("expert", world), "d2coplan": planner}
+    planners.update({b: make_planner(b, world, seed=opts.seed) for b in opts.baselines})
     cov: dict[str, list[torch.Tensor]] = {k: [] for k in planners}
     for i in range(0, opts.trials, opts.batch_size):
         part = scenes[i : i + opts.batch_size]
@@ -120,12 +120,10 @@ def evaluate_cell(
 
 
 def evaluate_row(
-    config: Config, output_dir: str | Path, opts: GeneralizationOptions | None = None
+    config: Config, output_dir: str | Path, opts: GeneralizationConfig | None = None
 ) -> dict[str, Any]:
     """Train or reuse the planner of ``config``, score it on every test value, write ``row.json``
     (``opts``: the options to use instead of ``config.evaluate``)."""
-    from ...planners.learned import LearnedPlanner
-    from ...reuse import train_or_reuse
 
     t0 = time.perf_counter()
     output_dir = Path(output_dir)
@@ -143,7 +141,10 @@ def evaluate_row(
         else:
             test_world = world_of({**world.to_dict(), "density": float(value)})
             n = int(config.data.n_robots)
-        planner = LearnedPlanner.from_checkpoint(reuse.checkpoint, world_config=test_world)
+        trusted = config.planner.trusted_modules
+        planner = make_planner(
+            "d2coplan", test_world, checkpoint=reuse.checkpoint, trusted_modules=trusted
+        )
         cells.append(evaluate_cell(planner, test_world, n, opts, value))
         log.info("train %s -> test %s: %.4f", trained_on, value, cells[-1]["ratio"])
     row = {

@@ -33,13 +33,13 @@ from typing import TYPE_CHECKING, Any
 
 from ...io import atomic_write_text
 from ...paths import resolve_path
-from .options import FIGURES, PARTS, REPORT_FILE, ReportConfig, ScaleOptions
+from .options import FIGURES, PARTS, REPORT_FILE, ReportConfig, ReportScaleConfig, ScaleOptions
 from .parts import Report, Section
 from .render import TITLES, render
 from .util import machine_info
 
 if TYPE_CHECKING:
-    from ...configs import Config
+    from ...config.types import Config
 
 log = logging.getLogger(__name__)
 
@@ -103,6 +103,7 @@ def run(config: Config, output_dir: str | Path) -> dict[str, Any]:
 
 __all__ = [
     "ReportConfig",
+    "ReportScaleConfig",
     "ScaleOptions",
     "Section",
     "machine_info",

@@ -12,26 +12,25 @@ to ``conf/evaluate/closed_loop.yaml``.
 from __future__ import annotations
 
 import dataclasses
-from typing import TYPE_CHECKING
+from typing import Any
 
-from ...hydra_config import patched
-from ...pipeline import world_of
+from ...config.loader import compose_rl, override, patched
+from ...paths import CURVE_FILE
+from ...pipeline import cache_root, run_or_reuse, world_of
+from ...rl.ppo import PLANNER, train_rl
+from .. import closed_loop
 from .options import group_option
-from .util import strip_cache_dirs
-
-if TYPE_CHECKING:
-    from .parts import Report, Section
+from .util import Section, strip_cache_dirs, with_checkpoint
 
 
-def rl_options(rep: Report, checkpoint: str):
+def rl_options(rep: Any, checkpoint: str):
     """``conf/rl.yaml`` as an :class:`~d2coplan.rl.config.RLConfig` for the report's world and
     planner, with the scale's ``closed_loop.rl`` dict applied."""
-    from ...hydra_config import compose_rl, override
 
     rl = compose_rl([override("checkpoint", checkpoint)])
     rl = dataclasses.replace(
         rl,
-        world=world_of(rep.base.world).to_dict(),
+        world=world_of(rep.base.world),
         progress=False,
         logger="none",
         seed=int(rep.base.seed),
@@ -39,12 +38,8 @@ def rl_options(rep: Report, checkpoint: str):
     return patched(rl, dict(rep.scale.closed_loop).get("rl") or {}, "report.closed_loop.rl")
 
 
-def run_closed_loop(rep: Report, sec: Section) -> None:
+def run_closed_loop(rep: Any, sec: Section) -> None:
     """RL from the report's planner (cached), then the closed-loop benchmark; table and plot."""
-    from ...reuse import cache_root, run_or_reuse
-    from ...rl.ppo import PLANNER, train_rl
-    from .. import closed_loop
-    from .parts import with_checkpoint
 
     planner = rep.planner(rep.scale.train_n_robots)
     sec.reuse.append(planner.to_dict())
@@ -83,5 +78,5 @@ def run_closed_loop(rep: Report, sec: Section) -> None:
         + "\n"
     )
     sec.figures.append(rep.figure(out / "closed_loop_coverage.png", "closed_loop_coverage.png"))
-    if (r.folder / "learning_curve.png").is_file():
-        sec.figures.append(rep.figure(r.folder / "learning_curve.png", "rl_learning_curve.png"))
+    if (r.folder / CURVE_FILE).is_file():
+        sec.figures.append(rep.figure(r.folder / CURVE_FILE, "rl_learning_curve.png"))

@@ -13,11 +13,12 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from ...hydra_config import compose_config, patched
+from ...config.loader import compose_config, patched
+from ..generalization import GeneralizationConfig
 
 if TYPE_CHECKING:
-    from ...configs import Config
-    from ..generalization import GeneralizationOptions
+    from ...config.types import Config
+    from ..generalization import GeneralizationConfig
     from ..scaling import ScalingConfig
 
 PARTS = ("scaling", "table1", "table2", "dmp", "closed_loop")
@@ -29,7 +30,7 @@ FIGURES = "figures"
 
 
 @dataclass
-class ScaleOptions:
+class ReportScaleConfig:
     """``conf/report/<scale>.yaml`` (package ``report``): how big every part runs."""
 
     scale: str = "cpu"  # name shown in the report
@@ -66,6 +67,10 @@ class ScaleOptions:
                 raise ValueError(f"report.compare.parts has {bad}; allowed: {list(PARTS)}")
 
 
+ScaleOptions = ReportScaleConfig
+"""Former name of :class:`ReportScaleConfig`."""
+
+
 @dataclass
 class ReportConfig:
     """``conf/evaluate/report.yaml`` (the scale is the top-level ``report`` group)."""
@@ -76,7 +81,7 @@ class ReportConfig:
     cache_dir: str | None = None  # checkpoint cache root (null: data.cache_dir)
 
 
-def base_config(config: Config, scale: ScaleOptions) -> Config:
+def base_config(config: Config, scale: ReportScaleConfig) -> Config:
     """``config`` with the scale's world / planner / data / train applied, its device and
     ``train_n_robots``, no checkpoint and no ``evaluate`` options (each part sets its own)."""
     planner = patched(config.planner, scale.planner, "report.planner")
@@ -92,7 +97,7 @@ def base_config(config: Config, scale: ScaleOptions) -> Config:
     )
 
 
-def compare_config(config: Config, scale: ScaleOptions) -> Config | None:
+def compare_config(config: Config, scale: ReportScaleConfig) -> Config | None:
     """The base config of ``report.compare`` (the scale's base with its dicts applied), or None."""
     if not scale.compare:
         return None
@@ -111,17 +116,16 @@ def group_option(group: str, option: str) -> Any:
     return getattr(compose_config([f"{group}={option}"]), group)
 
 
-def scaling_options(scale: ScaleOptions) -> ScalingConfig:
+def scaling_options(scale: ReportScaleConfig) -> ScalingConfig:
     """``conf/evaluate/scaling.yaml`` with the scale's ``scaling`` dict applied."""
     return patched(group_option("evaluate", "scaling"), scale.scaling, "report.scaling")
 
 
 def generalization_options(
-    scale: ScaleOptions, axis: str, test: list, cache_dir: str | None
-) -> GeneralizationOptions:
+    scale: ReportScaleConfig, axis: str, test: list, cache_dir: str | None
+) -> GeneralizationConfig:
     """Tables I/II options: the scale's ``generalization`` dict with ``axis``, ``test`` and the
     cache (unknown keys raise, naming them)."""
-    from ..generalization import GeneralizationOptions
 
     patch = {**scale.generalization, "axis": axis, "test": list(test), "cache_dir": cache_dir}
-    return patched(GeneralizationOptions(), patch, "report.generalization")
+    return patched(GeneralizationConfig(), patch, "report.generalization")

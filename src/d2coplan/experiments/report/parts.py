@@ -8,48 +8,32 @@ import shutil
 import time
 import traceback
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from ...config.loader import patched
 from ...evaluation import format_interval
-from ...hydra_config import patched
-from ...pipeline import world_of
+from ...pipeline import cache_root, run_or_reuse, train_or_reuse, world_of
+from .. import dmp as dmp_exp
+from ..generalization import evaluate_row, write_table
+from .closed_loop_part import run_closed_loop
 from .options import (
     FIGURES,
     ReportConfig,
-    ScaleOptions,
+    ReportScaleConfig,
     base_config,
     compare_config,
     generalization_options,
     group_option,
 )
-from .util import strip_cache_dirs, yes_no
+from .scaling_part import run_scaling
+from .util import Section, strip_cache_dirs, with_checkpoint, yes_no
 
 if TYPE_CHECKING:
-    from ...configs import Config
+    from ...config.types import Config
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class Section:
-    """One part of the report: markdown body, figures, numbers, or the error that stopped it."""
-
-    name: str
-    title: str
-    body: str = ""
-    figures: list[str] = field(default_factory=list)  # paths relative to the report
-    numbers: dict[str, Any] = field(default_factory=dict)
-    error: str | None = None
-    seconds: float = 0.0
-    reuse: list[dict[str, Any]] = field(default_factory=list)
-
-
-def with_checkpoint(config: Config, checkpoint: Any, **groups: Any) -> Config:
-    """``config`` with ``planner.checkpoint`` set and the given groups (``evaluate=...``) replaced."""
-    planner = dataclasses.replace(config.planner, checkpoint=str(checkpoint))
-    return dataclasses.replace(config, planner=planner, **groups)
 
 
 class Report:
@@ -58,13 +42,14 @@ class Report:
     def __init__(self, config: Config, output_dir: Path) -> None:
         self.config, self.out = config, output_dir
         self.opts: ReportConfig = config.evaluate
-        self.scale: ScaleOptions = config.report if config.report is not None else ScaleOptions()
+        self.scale: ReportScaleConfig = (
+            config.report if config.report is not None else ReportScaleConfig()
+        )
         self.base = base_config(config, self.scale)
         self.compare = compare_config(config, self.scale)
         self.fig_dir = output_dir / FIGURES
         self.fig_dir.mkdir(parents=True, exist_ok=True)
         self.reuses: list[Any] = []
-        from ...reuse import cache_root
 
         self.cache_root = cache_root(self.base, self.opts.cache_dir)
 
@@ -83,7 +68,6 @@ class Report:
         self, n_robots: int | None = None, density: float | None = None, base: Config | None = None
     ):
         """Train or reuse the planner of ``base`` (the scale's) at ``n_robots`` / ``density``."""
-        from ...reuse import train_or_reuse
 
         r = train_or_reuse(self.at(n_robots, density, base), cache_dir=self.opts.cache_dir)
         log.info("%s", r.describe())
@@ -114,12 +98,10 @@ class Report:
 
     def scaling(self, sec: Section) -> None:
         """Fig. 4/5: every planner of the report vs Expert, DG and Random over team sizes."""
-        from .scaling_part import run_scaling
 
         run_scaling(self, sec)
 
     def _table(self, sec: Section, axis: str, train: list, test: list, key: str, title: str):
-        from ..generalization import evaluate_row, write_table
 
         opts = self._gen_options(axis, test)
         sec.numbers = {"models": {}}
@@ -180,7 +162,6 @@ class Report:
 
     def closed_loop(self, sec: Section) -> None:
         """Closed loop: RL fine-tuning of the report's planner vs imitation, DG and the Expert."""
-        from .closed_loop_part import run_closed_loop
 
         run_closed_loop(self, sec)
 
@@ -196,8 +177,6 @@ class Report:
 
     def _dmp_model(self, sec: Section, d: dict, label: str, base: Config, i: int) -> None:
         """The regimes of one planner of the report (its pre-trained planner is that planner)."""
-        from ...reuse import cache_root, run_or_reuse
-        from .. import dmp as dmp_exp
 
         planner = self.planner(self.scale.train_n_robots, base=base)
         sec.reuse.append(planner.to_dict())

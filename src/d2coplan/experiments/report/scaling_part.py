@@ -10,16 +10,14 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import torch
 
 from ...evaluation import format_interval, paired_bootstrap
+from .. import scaling
 from .options import scaling_options
-from .util import machine_info
-
-if TYPE_CHECKING:
-    from .parts import Report, Section
+from .util import Section, machine_info, with_checkpoint
 
 
 def per_scene_vs_dg(cov: dict[str, dict[int, list[float]]], dg: dict[int, list[float]], n: int):
@@ -30,10 +28,8 @@ def per_scene_vs_dg(cov: dict[str, dict[int, list[float]]], dg: dict[int, list[f
     return paired_bootstrap(a, b)
 
 
-def run_scaling(rep: Report, sec: Section) -> None:
+def run_scaling(rep: Any, sec: Section) -> None:
     """Fig. 4/5 for the scale's planner (and ``report.compare``'s): coverage, intervals, runtime."""
-    from .. import scaling
-    from .parts import with_checkpoint
 
     ev = scaling_options(rep.scale)
     runs: list[tuple[str, dict[str, Any], Any]] = []

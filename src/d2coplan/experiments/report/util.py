@@ -1,13 +1,19 @@
-"""Small helpers of the report: the machine it ran on, cache-free payloads, yes/no cells."""
+"""Small helpers of the report: the machine it ran on, cache-free payloads, yes/no cells, the
+:class:`Section` a part fills and :func:`with_checkpoint`."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import platform
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
+
+if TYPE_CHECKING:
+    from ...config.types import Config
 
 
 def machine_info() -> dict[str, Any]:
@@ -52,3 +58,23 @@ def strip_cache_dirs(x: Any) -> Any:
 
 def yes_no(v: Any) -> str:
     return "-" if v is None else ("yes" if v else "no")
+
+
+@dataclass
+class Section:
+    """One part of the report: markdown body, figures, numbers, or the error that stopped it."""
+
+    name: str
+    title: str
+    body: str = ""
+    figures: list[str] = field(default_factory=list)  # paths relative to the report
+    numbers: dict[str, Any] = field(default_factory=dict)
+    error: str | None = None
+    seconds: float = 0.0
+    reuse: list[dict[str, Any]] = field(default_factory=list)
+
+
+def with_checkpoint(config: Config, checkpoint: Any, **groups: Any) -> Config:
+    """``config`` with ``planner.checkpoint`` set and the given groups (``evaluate=...``) replaced."""
+    planner = dataclasses.replace(config.planner, checkpoint=str(checkpoint))
+    return dataclasses.replace(config, planner=planner, **groups)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import torch
 from torch_geometric.data import Batch
 
-from ..world import Scenes, WorldConfig, shift_operator, sparse_shift_operator, to_edge_index
-from ..world.neighbors import SPARSE_MIN_ROBOTS
-from ..world.windows import local_windows
+from .world import Scenes, WorldConfig, shift_operator, sparse_shift_operator, to_edge_index
+from .world.neighbors import SPARSE_MIN_ROBOTS
+from .world.windows import local_windows
 
 
 def graph_batch(

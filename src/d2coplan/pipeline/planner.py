@@ -14,18 +14,15 @@ from typing import Any
 
 import torch
 
-from . import distributed
-from .data import load_or_generate
-from .evaluation import format_table as format_table  # re-exported for the entry point
-from .evaluation import paired_bootstrap, score_test
-from .io import atomic_write_json
-from .nn import D2CoPlan, save_checkpoint
-from .paths import resolve_path
-from .training import TrainConfig, fit, planner_loss
-from .world import WorldConfig
-
-PLANNER_FILE = "planner.pt"
-METRICS_FILE = "metrics.json"
+from .. import distributed
+from ..data import generate, load_or_generate
+from ..evaluation import score_test
+from ..io import atomic_write_json
+from ..nn import D2CoPlan, save_checkpoint
+from ..nn.specs import plain_data
+from ..paths import METRICS_FILE, PLANNER_FILE, resolve_path
+from ..training import TrainConfig, fit, planner_loss
+from ..world import WorldConfig
 
 
 def resolve_device(name: str) -> torch.device:
@@ -48,7 +45,6 @@ def world_of(node: Any) -> WorldConfig:
 
 def _spec(node: Any) -> dict[str, Any]:
     """A component node (schema object or mapping) as a plain ``_target_`` spec."""
-    from .nn.specs import plain_data
 
     if dataclasses.is_dataclass(node):
         return dataclasses.asdict(node)
@@ -124,7 +120,6 @@ def fresh_batches(
     scenes, the ``r``-th part of its block: an epoch is ``fresh_per_epoch`` scenes in all, as
     with one rank, and every rank takes the same number of steps.
     """
-    from .data import generate
 
     n, chunk = int(data.fresh_per_epoch) // int(world_size), int(data.chunk)
     if n < 1:
@@ -286,58 +281,6 @@ def _encoder_name(model: D2CoPlan) -> str:
     return {"CropMapEncoder": "crop", "FullMapEncoder": "full", "CountEncoder": "counts"}.get(
         name, name
     )
-
-
-def load_planner(path: str | Path, world: WorldConfig, trusted_modules=()) -> D2CoPlan:
-    """A trained D2CoPlan from ``planner.pt``, refused unless trained for ``world``'s inputs."""
-    from .nn import load_model
-    from .planners import check_world
-
-    model, extra = load_model(path, trusted_modules=trusted_modules)
-    saved = extra.get("world", extra.get("world_config", {}))
-    check_world(saved, world, f"planner.checkpoint {path}", model.grid_free)
-    return model
-
-
-def run_regime(cfg: Any, output_dir: str | Path, data: Any = None) -> dict[str, Any]:
-    """``python -m d2coplan.train mapper=dmp regime=<name>``: train, score, write ``metrics.json``."""
-    import logging
-
-    from .regimes import format_metrics, make_context, run_context
-
-    if distributed.requested_world_size() > 1:
-        raise ValueError(
-            f"mapper={cfg.mapper.name} trains in one process; data-parallel training "
-            "(torchrun, hydra.launcher.tasks_per_node>1) covers mapper=oracle only: "
-            "run it in one process"
-        )
-
-    from .regimes.pretrained import starting_planner
-
-    world = world_of(cfg.world)
-    planner = cfg.planner
-    pretrained, source = starting_planner(cfg, world)
-    if cfg.train.threads:
-        torch.set_num_threads(int(cfg.train.threads))
-    ctx = make_context(
-        world,
-        cfg.regime,
-        cfg.mapper,
-        lambda: build_model(planner, world),
-        output_dir,
-        train=cfg.train,
-        seed=int(cfg.seed),
-        device=resolve_device(str(cfg.device)),
-        data=data,
-        pretrained_planner=pretrained,
-    )
-    metrics, _, per = run_context(ctx)
-    metrics["pretrained_planner"] = source
-    ci = paired_bootstrap(per["dmp_d2coplan"], per["dmp_dg"], seed=int(cfg.seed))
-    metrics["dmp_d2coplan_minus_dmp_dg"] = ci
-    write_metrics(metrics, output_dir)
-    logging.getLogger(__name__).info("regime %s: %s", cfg.regime.name, format_metrics(metrics))
-    return metrics
 
 
 def write_metrics(metrics: dict[str, Any], output_dir: str | Path) -> Path:

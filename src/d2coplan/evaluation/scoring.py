@@ -11,12 +11,9 @@ from typing import Any
 
 import torch
 
-from .world import Scenes, WorldConfig, coverage
-
-
-def coverage_ratio(covered: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
-    """Per-scene ratio ``covered / reference`` (reference clamped to >= 1): float64 ``[B]``."""
-    return covered.double() / reference.double().clamp_min(1)
+from ..batch import scenes_to_batch
+from ..planners import make_planner
+from ..world import coverage
 
 
 def paired_bootstrap(
@@ -59,43 +56,6 @@ def format_interval(ci: dict[str, float], digits: int = 4) -> str:
 
 
 @torch.no_grad()
-def score_planners(
-    world: WorldConfig,
-    batches: Any,
-    planners: dict[str, Any],
-    reference: str = "expert",
-) -> dict[str, list[float]]:
-    """Per-scene coverage of every planner on the same scenes.
-
-    ``batches`` yields ``(scenes, reference_actions)`` (``reference_actions`` may be ``None``: the
-    ``reference`` planner is then run); ``planners`` maps names to ``scenes -> long [B, N]``.
-    Returns ``{name: [coverage per scene]}`` including the reference.
-    """
-    per: dict[str, list[float]] = {reference: [], **{k: [] for k in planners if k != reference}}
-    for scenes, ref_actions in batches:
-        ref = ref_actions if ref_actions is not None else planners[reference](scenes)
-        per[reference] += coverage(world, scenes, ref).tolist()
-        for name, plan in planners.items():
-            if name != reference:
-                per[name] += coverage(world, scenes, plan(scenes)).tolist()
-    return per
-
-
-def ratios(per: dict[str, list[float]], reference: str = "expert") -> dict[str, torch.Tensor]:
-    """Per-scene ratio to ``reference`` for every planner of :func:`score_planners`' output."""
-    ref = torch.tensor(per[reference], dtype=torch.float64)
-    return {k: coverage_ratio(torch.tensor(v, dtype=torch.float64), ref) for k, v in per.items()}
-
-
-def scenes_of(dataset: Any, index: torch.Tensor, batch_size: int):
-    """``(scenes, expert actions)`` of a labelled dataset, ``batch_size`` scenes at a time."""
-    for i in range(0, len(index), batch_size):
-        idx = index[i : i + batch_size]
-        scenes: Scenes = dataset.scenes(idx)
-        yield scenes, dataset.actions(idx)
-
-
-@torch.no_grad()
 def score_test(
     model, world, dataset, index: torch.Tensor, batch_size: int, device, seed: int = 0
 ) -> dict[str, Any]:
@@ -105,11 +65,9 @@ def score_test(
     argmax of its logits, exactly as :class:`~d2coplan.planners.LearnedPlanner` does. The
     D2CoPlan - DG difference of the per-scene ratios carries a paired bootstrap 95 % interval.
     """
-    from .data import scenes_to_batch
-    from .planners import DecentralizedGreedy, RandomPlanner
 
     model.eval()
-    dg, rnd = DecentralizedGreedy(world), RandomPlanner(world, seed=seed)
+    dg, rnd = make_planner("dg", world), make_planner("random", world, seed=seed)
     sums = {"d2coplan": 0.0, "dg": 0.0, "random": 0.0}
     cov_sum = {"expert": 0.0, "d2coplan": 0.0, "dg": 0.0, "random": 0.0}
     per: dict[str, list[float]] = {"d2coplan": [], "dg": [], "random": []}

@@ -1,0 +1,17 @@
+"""Scoring planners against a reference: one-step test scenes (:mod:`.scoring`), closed-loop
+episodes (:mod:`.closed_loop`), and paired bootstrap intervals for every "A beats B" claim."""
+
+from .closed_loop import baseline_policies, compare, episode_rewards
+from .scoring import INTERVALS, ROWS, format_interval, format_table, paired_bootstrap, score_test
+
+__all__ = [
+    "INTERVALS",
+    "ROWS",
+    "baseline_policies",
+    "compare",
+    "episode_rewards",
+    "format_interval",
+    "format_table",
+    "paired_bootstrap",
+    "score_test",
+]
