@@ -55,22 +55,49 @@ def _spec(node: Any) -> dict[str, Any]:
     return plain_data(node)
 
 
+def _edge_width(spec: dict[str, Any] | None, world: WorldConfig, trusted: list[str]) -> int:
+    """Features per edge of the ``planner.gnn.edges`` spec (``None``: D2CoPlan's default, offset
+    and distance), from a throwaway module built without touching the global RNG."""
+    import functools
+
+    from .nn import PairOverlaps
+    from .nn.specs import from_spec
+
+    edges = functools.partial(PairOverlaps, overlaps=False) if spec is None else None
+    edges = edges or from_spec(spec, "edges", trusted)  # type: ignore[arg-type]
+    geo = {"step": int(world.step), "sensing_range": int(world.sensing_range)}
+    with torch.random.fork_rng(devices=[]):
+        return int(edges(**geo, comm_range=float(world.comm_range)).out_features)
+
+
 def build_model(planner: Any, world: WorldConfig) -> D2CoPlan:
     """The D2CoPlan of a ``planner`` config (its encoder, graph layer, edge and head nodes) for ``world``.
 
     The config is the user's own, so the modules its targets name are trusted for this build
-    (each target is still checked against its kind's base class before it is called).
+    (each target is still checked against its kind's base class before it is called). The layer
+    option's keys are fitted to the class its ``_target_`` names
+    (:func:`~d2coplan.nn.layer_args.layer_kwargs`: only what its constructor takes, ``edge_dim``
+    from the edge features), so ``planner.gnn.layer._target_=torch_geometric.nn.<Conv>`` works
+    from any layer option; ``planner/gnn/edges=none`` (``_target_: null``) gives no edge features.
     """
+    from .nn.layer_args import layer_kwargs, takes_edge_attr
+    from .nn.specs import resolve_target
+
     gnn = planner.gnn
-    parts = {
-        "encoder": _spec(planner.encoder),
-        "head": _spec(planner.head),
-        "layer": _spec(gnn.layer),
-    }
+    layer = _spec(gnn.layer)
+    parts = {"encoder": _spec(planner.encoder), "head": _spec(planner.head)}
     edges = getattr(gnn, "edges", None)
-    if edges is not None:
-        parts["edges"] = _spec(edges)
+    edge_spec = None if edges is None else _spec(edges)
+    no_edges = edge_spec is not None and edge_spec.get("_target_") is None
+    if edge_spec is not None and not no_edges:
+        parts["edges"] = edge_spec
+    parts["layer"] = layer
     trusted = sorted({str(p["_target_"]).rpartition(".")[0] for p in parts.values()})
+    cls = resolve_target(str(layer.get("_target_")), "layer", trusted)
+    width = None
+    if takes_edge_attr(cls) and not no_edges:
+        width = _edge_width(parts.get("edges"), world, trusted)
+    parts["layer"] = {"_target_": layer["_target_"], **layer_kwargs(cls, layer, width)}
     return D2CoPlan(
         grid=int(world.grid),
         step=int(world.step),
@@ -80,6 +107,7 @@ def build_model(planner: Any, world: WorldConfig) -> D2CoPlan:
         k_hops=int(gnn.k_hops),
         dropout=float(planner.dropout),
         trusted_modules=trusted,
+        **({"edges": False} if no_edges else {}),
         **parts,
     )
 

@@ -70,8 +70,21 @@ class EdgesConfig:
 
 
 @dataclass
+class NoEdgesConfig:
+    """No edge features (``planner/gnn/edges=none``): layers taking ``edge_attr`` get none."""
+
+    _target_: str | None = None  # no edge module (D2CoPlan(edges=False))
+
+
+@dataclass
 class LayerConfig:
-    """A graph layer: any ``MessagePassing`` class as ``_target_`` (``planner/gnn/layer=graph_filter``)."""
+    """A graph layer: any ``MessagePassing`` class as ``_target_`` (``planner/gnn/layer=graph_filter``).
+
+    ``planner.gnn.layer._target_=<class>`` works from any option: the option's keys are fitted to
+    the class's constructor (:func:`~d2coplan.nn.layer_args.layer_kwargs`), ``edge_dim`` comes
+    from the edge features for convs taking ``edge_attr``, and ``GINEConv``-like convs get a
+    default ``nn`` MLP of width ``hidden``.
+    """
 
     _target_: str = "d2coplan.nn.GraphFilter"  # built as layer(in_channels, out_channels[, K])
     _partial_: bool = True  # D2CoPlan supplies the channel sizes (and K = gnn.k_hops)
@@ -142,5 +155,6 @@ LAYER_CONFIGS: dict[str, type] = {
 }
 """``planner/gnn/layer/<name>.yaml`` -> its schema (the group stays open to any MessagePassing)."""
 
-EDGE_CONFIGS: dict[str, type] = {"pair_overlaps": EdgesConfig}
-"""``planner/gnn/edges/<name>.yaml`` -> its schema (``null``: no edge features)."""
+EDGE_CONFIGS: dict[str, type] = {"pair_overlaps": EdgesConfig, "none": NoEdgesConfig}
+"""``planner/gnn/edges/<name>.yaml`` -> its schema (``none``: no edge features; a ``null`` group,
+as in ``experiment=paper``: offset and distance for the layers that take ``edge_attr``)."""

@@ -12,7 +12,12 @@ it with the sizes known only at build time:
 * edges (optional): ``edges(step=, sensing_range=, comm_range=) -> nn.Module`` with
   ``out_features`` and ``forward(windows, pos, edge_index) -> edge_attr [E, D]`` (e.g. the
   neighbour's offset and the exact footprint overlaps, :class:`~d2coplan.nn.counts.PairOverlaps`),
-  computed once per forward for the layers whose ``forward`` takes ``edge_attr``.
+  computed once per forward for the layers whose ``forward`` takes ``edge_attr``. ``None`` gives
+  such layers the neighbour's offset and distance (``PairOverlaps(overlaps=False)``); ``False``
+  gives no edge features at all (``planner/gnn/edges=none``).
+
+A conv built around an ``nn`` module (``GINEConv``...) without one gets a default MLP
+(:func:`~d2coplan.nn.layer_args.build_layer`).
 
 The old keyword form (``encoder="full" | "crop"``, ``encoder_channels=``, ``head_hidden=``...) keeps
 working: it is translated into the same partials.
@@ -36,6 +41,7 @@ from .encoder import CropMapEncoder, FullMapEncoder, node_windows
 from .graph_filter import GraphFilter
 from .greedy_conv import GreedyConv
 from .head import ActionHead
+from .layer_args import build_layer
 from .offset_conv import OffsetConv
 from .specs import from_spec, plain_data, register, to_spec
 
@@ -107,7 +113,7 @@ class D2CoPlan(nn.Module):
         sparse_first_conv: bool = True,
         head: Factory | dict | None = None,
         trusted_modules: Iterable[str] = (),
-        edges: Factory | dict | None = None,
+        edges: Factory | dict | bool | None = None,
         comm_range: float = 20.0,
     ) -> None:
         super().__init__()
@@ -139,15 +145,18 @@ class D2CoPlan(nn.Module):
         sizes = (int(self.encoder.out_features), *self.gnn_features)
         takes_k = accepts(_target(lay), "K") and "K" not in getattr(lay, "keywords", {})
         kk = {"K": self.k_hops} if takes_k else {}
-        self.gnn = nn.ModuleList(lay(sizes[i], sizes[i + 1], **kk) for i in range(len(sizes) - 1))
+        self.gnn = nn.ModuleList(
+            build_layer(lay, sizes[i], sizes[i + 1], **kk) for i in range(len(sizes) - 1)
+        )
         self._takes = [
             (accepts(g.forward, "edge_weight"), accepts(g.forward, "edge_attr")) for g in self.gnn
         ]
         self.edges: nn.Module | None = None
-        edg_spec = None
+        self.edge_features = edges is not False  # False: none at all (planner/gnn/edges=none)
+        edg_spec: dict[str, Any] | bool | None = None if self.edge_features else False
         if edges is None and any(a for _, a in self._takes):
             edges = functools.partial(PairOverlaps, overlaps=False)  # offset and distance
-        if edges is not None:
+        if edges is not None and self.edge_features:
             edg = _factory(edges, "edges", trusted)
             geo = {"step": int(step), "sensing_range": int(sensing_range)}
             self.edges, edg_spec = edg(**geo, comm_range=self.comm_range), to_spec(edg)
@@ -213,7 +222,7 @@ class D2CoPlan(nn.Module):
         h = self.encoder(windows, pos)
         edge_index = batch.edge_index
         edge_weight = getattr(batch, "edge_weight", None)
-        edge_attr = getattr(batch, "edge_attr", None)
+        edge_attr = getattr(batch, "edge_attr", None) if self.edge_features else None
         if edge_attr is None and self.edges is not None:
             edge_attr = self.edges(windows, pos, edge_index)
         for layer, (w, a), width in zip(self.gnn, self._takes, self._widths, strict=True):

@@ -6,7 +6,8 @@ defaults:
   - d2coplan_schema  # typed schema (d2coplan.planners.base.D2CoPlanSchema)
   - encoder: counts  # map encoder: counts (exact footprint counts) | crop (CNN on the window) | full (paper)
   - gnn/layer: greedy  # graph layer: greedy | offset | graph_filter (paper) | tag | gcn | gat | sage
-  - gnn/edges: pair_overlaps  # edge features for layers taking edge_attr: pair_overlaps | null
+  #   or any PyG conv: planner.gnn.layer._target_=torch_geometric.nn.GATv2Conv (d2coplan.nn.layer_args)
+  - gnn/edges: pair_overlaps  # edge features for layers taking edge_attr: pair_overlaps | none
   - _self_
 
 name: d2coplan  # planner name (d2coplan | expert | dg | random); planner=gnn is an alias
