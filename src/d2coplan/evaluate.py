@@ -8,6 +8,7 @@ returned.
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +17,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from .configs import config_dir, register_configs
-from .hydra_config import load
+from .hydra_config import exit_on_bad_overrides, load
 from .io import atomic_write_json
 
 register_configs()
@@ -47,4 +48,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    exit_on_bad_overrides(sys.argv[1:])  # e.g. planner/gnn/edges=null: a hint, not a traceback
     main()

@@ -17,7 +17,7 @@ import sys
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from .configs import Config, config_dir, register_configs
@@ -54,9 +54,39 @@ def _typed_plugins(obj: Config) -> None:
             setattr(obj, group, typed(node, getattr(entry, "config", entry)))
 
 
+def check_known_keys(node: Any, where: str = "") -> None:
+    """Raise ``ValueError`` naming every key of ``node`` (at any depth) that its schema lacks.
+
+    Hydra's ``+key=value`` adds a key even to a typed node, and ``OmegaConf.to_object`` then sets
+    it as a stray attribute that nothing reads: ``+train.epoch=3`` would be dropped silently.
+    Nodes without a dataclass schema (plain dicts: free-form options, schema-less plugin
+    options typed later by :func:`typed`) are not checked here.
+    """
+    if isinstance(node, ListConfig):
+        for i, item in enumerate(node._iter_ex(resolve=False)):
+            check_known_keys(item, f"{where}[{i}]")
+        return
+    if not isinstance(node, DictConfig) or node._is_none() or node._is_missing():
+        return
+    schema = OmegaConf.get_type(node)
+    known = None
+    if dataclasses.is_dataclass(schema):
+        known = {f.name for f in dataclasses.fields(schema)}
+    for key in node:
+        path = f"{where}.{key}" if where else str(key)
+        if known is not None and key not in known:
+            raise ValueError(
+                f"unknown config key {path}: {schema.__name__} has no field {key!r} "  # type: ignore[union-attr]
+                f"(allowed: {sorted(known)}); check the spelling of +{path}=..."
+            )
+        check_known_keys(node._get_node(key), path)
+
+
 def load(cfg: DictConfig) -> Config:
-    """The typed config of a composed ``cfg`` (raises ``ValueError`` naming a value that cannot work)."""
+    """The typed config of a composed ``cfg`` (raises ``ValueError`` naming a value that cannot work,
+    or a key that its schema lacks)."""
     import_plugins(cfg)
+    check_known_keys(cfg)
     try:
         obj = OmegaConf.to_object(cfg)
     except OmegaConfBaseException as err:
@@ -80,6 +110,31 @@ def world_config(node: Any) -> WorldConfig:
     return WorldConfig.from_dict(dict(node))
 
 
+def check_group_overrides(overrides: Sequence[str]) -> None:
+    """Raise ``ValueError`` for ``group=null`` on a config group (Hydra answers it with a bare
+    ``ValueError`` traceback): the hint names the group's ``none`` option, or ``~group``."""
+    for arg in overrides:
+        key, sep, value = str(arg).partition("=")
+        key = key.strip().split("@")[0].strip("/")
+        if not sep or value.strip() != "null" or not key or key.startswith(("+", "~")):
+            continue
+        group = config_dir() / key
+        if group.is_dir():
+            hint = f"{key}=none" if (group / "none.yaml").is_file() else f"~{key} (drop the group)"
+            raise ValueError(
+                f"{arg}: a config group cannot be set to null from the command line; use {hint}"
+            )
+
+
+def exit_on_bad_overrides(argv: Sequence[str]) -> None:
+    """For the entry points: :func:`check_group_overrides` on ``argv`` as a one-line error (exit 2)."""
+    try:
+        check_group_overrides(argv)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
 def compose(overrides: Sequence[str] = (), config_name: str = "config") -> DictConfig:
     """Compose ``conf/<config_name>.yaml`` with ``overrides`` through Hydra's compose API.
 
@@ -91,6 +146,7 @@ def compose(overrides: Sequence[str] = (), config_name: str = "config") -> DictC
     from hydra.core.global_hydra import GlobalHydra
 
     register_configs()
+    check_group_overrides(overrides)
     if GlobalHydra.instance().is_initialized():
         return hydra_compose(config_name, overrides=list(overrides))
     with initialize_config_dir(str(config_dir()), version_base="1.3"):
@@ -128,7 +184,9 @@ def compose_config(overrides: Sequence[str] = ()) -> Config:
 def compose_rl(overrides: Sequence[str] = ()) -> Any:
     """The typed :class:`~d2coplan.rl.config.RLConfig` of ``conf/rl.yaml`` composed with
     ``overrides`` (e.g. for a report part that fine-tunes a planner)."""
-    return OmegaConf.to_object(compose(overrides, config_name="rl"))
+    cfg = compose(overrides, config_name="rl")
+    check_known_keys(cfg)
+    return OmegaConf.to_object(cfg)
 
 
 _BARE = re.compile(r"[\w./\-+:@]+")

@@ -10,6 +10,7 @@ With ``mapper`` other than ``oracle`` the run trains the map predictor under ``r
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import hydra
@@ -21,6 +22,7 @@ from .configs import config_dir, register_configs
 from .hydra_config import (
     check_checkpoint,
     check_planner,
+    exit_on_bad_overrides,
     keep_first_config,
     load,
     restore_first_config,
@@ -63,5 +65,6 @@ def main(cfg: DictConfig) -> float:
 
 
 if __name__ == "__main__":
+    exit_on_bad_overrides(sys.argv[1:])  # e.g. planner/gnn/edges=null: a hint, not a traceback
     distributed.patch_argv()  # under torchrun, ranks other than 0 write no .hydra/ folder
     main()

@@ -14,6 +14,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from ..configs import config_dir, register_configs
+from ..hydra_config import check_known_keys
 
 register_configs()
 
@@ -27,6 +28,7 @@ def main(cfg: DictConfig) -> float:
     from .ppo import METRICS, train_rl
 
     flush_denormals()  # subnormal weights of trained models are slow on the CPU (d2coplan.nn.perf)
+    check_known_keys(cfg)  # +rl.key=... of a key the schema lacks fails instead of being dropped
     run = OmegaConf.to_object(cfg)
     if not isinstance(run, RLConfig):
         raise TypeError(f"expected the rl config (conf/rl.yaml), got {type(run).__name__}")
