@@ -50,6 +50,24 @@ def test_custom_layer_example_trains_from_the_command_line(tmp_path: Path) -> No
     assert ckpt["spec"]["layer"]["_target_"] == "my_layer.MyLayer"
 
 
+def test_custom_layer_readme_one_liner_trains_from_the_default_config(tmp_path: Path) -> None:
+    """The README's no-YAML command: ``planner.gnn.layer._target_=my_layer.MyLayer`` on the
+    default (greedy) layer option, whose edge_dim/hidden MyLayer does not take."""
+    run = tmp_path / "run"
+    proc = _train(
+        "planner.gnn.layer._target_=my_layer.MyLayer",
+        f"hydra.run.dir={run}",
+        tmp=tmp_path,
+        pythonpath="examples/custom_layer",
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    from d2coplan.nn import read_checkpoint
+
+    metrics = json.loads((run / "metrics.json").read_text())
+    spec = read_checkpoint(metrics["checkpoint"], "planner")["spec"]["layer"]
+    assert spec == {"_target_": "my_layer.MyLayer", "aggr": "sum"}
+
+
 def test_multirun_over_k_hops_writes_one_dir_per_job(tmp_path: Path) -> None:
     sweep = tmp_path / "sweep"
     proc = _train(
