@@ -63,8 +63,10 @@ def _edge_width(spec: dict[str, Any] | None, world: WorldConfig, trusted: list[s
     from .nn import PairOverlaps
     from .nn.specs import from_spec
 
-    edges = functools.partial(PairOverlaps, overlaps=False) if spec is None else None
-    edges = edges or from_spec(spec, "edges", trusted)  # type: ignore[arg-type]
+    if spec is None:
+        edges = functools.partial(PairOverlaps, overlaps=False)
+    else:
+        edges = from_spec(spec, "edges", trusted)
     geo = {"step": int(world.step), "sensing_range": int(world.sensing_range)}
     with torch.random.fork_rng(devices=[]):
         return int(edges(**geo, comm_range=float(world.comm_range)).out_features)
