@@ -75,9 +75,15 @@ def check_known_keys(node: Any, where: str = "") -> None:
     for key in node:
         path = f"{where}.{key}" if where else str(key)
         if known is not None and key not in known:
+            hint = ""
+            if where == "planner.gnn.layer":  # e.g. +heads after _target_=...GATv2Conv
+                hint = (
+                    "; another class's arguments need an option whose schema has them "
+                    "(planner/gnn/layer=gat has heads) or your own layer YAML"
+                )
             raise ValueError(
                 f"unknown config key {path}: {schema.__name__} has no field {key!r} "  # type: ignore[union-attr]
-                f"(allowed: {sorted(known)}); check the spelling of +{path}=..."
+                f"(allowed: {sorted(known)}); check the spelling of +{path}=...{hint}"
             )
         check_known_keys(node._get_node(key), path)
 
