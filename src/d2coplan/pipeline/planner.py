@@ -7,6 +7,7 @@ config into the typed :class:`~d2coplan.configs.Config`, and these functions tak
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from pathlib import Path
@@ -18,8 +19,9 @@ from .. import distributed
 from ..data import generate, load_or_generate
 from ..evaluation import score_test
 from ..io import atomic_write_json
-from ..nn import D2CoPlan, save_checkpoint
-from ..nn.specs import plain_data
+from ..nn import D2CoPlan, PairOverlaps, save_checkpoint
+from ..nn.layer_args import layer_kwargs, takes_edge_attr
+from ..nn.specs import from_spec, plain_data, resolve_target
 from ..paths import METRICS_FILE, PLANNER_FILE, resolve_path
 from ..training import TrainConfig, fit, planner_loss
 from ..world import WorldConfig
@@ -51,22 +53,44 @@ def _spec(node: Any) -> dict[str, Any]:
     return plain_data(node)
 
 
+def _edge_width(spec: dict[str, Any] | None, world: WorldConfig, trusted: list[str]) -> int:
+    """Features per edge of the ``planner.gnn.edges`` spec (``None``: D2CoPlan's default, offset
+    and distance), from a throwaway module built without touching the global RNG."""
+    if spec is None:
+        edges = functools.partial(PairOverlaps, overlaps=False)
+    else:
+        edges = from_spec(spec, "edges", trusted)
+    geo = {"step": int(world.step), "sensing_range": int(world.sensing_range)}
+    with torch.random.fork_rng(devices=[]):
+        return int(edges(**geo, comm_range=float(world.comm_range)).out_features)
+
+
 def build_model(planner: Any, world: WorldConfig) -> D2CoPlan:
     """The D2CoPlan of a ``planner`` config (its encoder, graph layer, edge and head nodes) for ``world``.
 
     The config is the user's own, so the modules its targets name are trusted for this build
-    (each target is still checked against its kind's base class before it is called).
+    (each target is still checked against its kind's base class before it is called). The layer
+    option's keys are fitted to the class its ``_target_`` names
+    (:func:`~d2coplan.nn.layer_args.layer_kwargs`: only what its constructor takes, ``edge_dim``
+    from the edge features), so ``planner.gnn.layer._target_=torch_geometric.nn.<Conv>`` works
+    from any layer option; ``planner/gnn/edges=none`` (``_target_: null``) gives no edge features.
     """
+
     gnn = planner.gnn
-    parts = {
-        "encoder": _spec(planner.encoder),
-        "head": _spec(planner.head),
-        "layer": _spec(gnn.layer),
-    }
+    layer = _spec(gnn.layer)
+    parts = {"encoder": _spec(planner.encoder), "head": _spec(planner.head)}
     edges = getattr(gnn, "edges", None)
-    if edges is not None:
-        parts["edges"] = _spec(edges)
+    edge_spec = None if edges is None else _spec(edges)
+    no_edges = edge_spec is not None and edge_spec.get("_target_") is None
+    if edge_spec is not None and not no_edges:
+        parts["edges"] = edge_spec
+    parts["layer"] = layer
     trusted = sorted({str(p["_target_"]).rpartition(".")[0] for p in parts.values()})
+    cls = resolve_target(str(layer.get("_target_")), "layer", trusted)
+    width = None
+    if takes_edge_attr(cls) and not no_edges:
+        width = _edge_width(parts.get("edges"), world, trusted)
+    parts["layer"] = {"_target_": layer["_target_"], **layer_kwargs(cls, layer, width)}
     return D2CoPlan(
         grid=int(world.grid),
         step=int(world.step),
@@ -76,6 +100,7 @@ def build_model(planner: Any, world: WorldConfig) -> D2CoPlan:
         k_hops=int(gnn.k_hops),
         dropout=float(planner.dropout),
         trusted_modules=trusted,
+        **({"edges": False} if no_edges else {}),
         **parts,
     )
 
