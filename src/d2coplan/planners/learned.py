@@ -110,7 +110,7 @@ def read_planner(
     saved = extra.get("world", extra.get("world_config"))
     if world is None:
         if saved is None:
-            raise ValueError(f"checkpoint {path} has no world; pass the world explicitly")
+            raise ValueError(f"checkpoint {path} has no world; pass world_config explicitly")
         world = WorldConfig.from_dict(saved)
     elif saved is not None:
         check_world(saved, world, f"checkpoint {path}", model.grid_free)
