@@ -273,12 +273,16 @@ def test_schema_entries_are_not_user_options():
 def _registries() -> dict[str, set[str]]:
     from d2coplan.experiments import EXPERIMENTS
     from d2coplan.mappers import MAPPERS
-    from d2coplan.nn.configs import ENCODER_CONFIGS, LAYER_CONFIGS
+    from d2coplan.nn.configs import EDGE_CONFIGS, ENCODER_CONFIGS, LAYER_CONFIGS
+    from d2coplan.planners import PLANNERS
     from d2coplan.regimes import REGIMES
 
+    planners = {k for k, e in PLANNERS.items() if e.config is not None} | set(PLANNERS.aliases)
     return {
+        "planner": planners,
         "planner/encoder": set(ENCODER_CONFIGS),
         "planner/gnn/layer": set(LAYER_CONFIGS),
+        "planner/gnn/edges": set(EDGE_CONFIGS),
         "mapper": set(MAPPERS),
         "regime": set(REGIMES),
         "evaluate": set(EXPERIMENTS),

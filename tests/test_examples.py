@@ -162,5 +162,5 @@ def test_custom_mapper_example_composes_and_plans(tmp_path: Path, monkeypatch) -
         assert got.float().mean() > rnd.float().mean()
         assert got.float().mean() <= best.float().mean() * 1.05
     finally:
-        MAPPERS.pop("last_seen", None)
+        MAPPERS.unregister("last_seen")
         GlobalHydra.instance().clear()

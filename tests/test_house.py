@@ -166,10 +166,10 @@ def test_patched_checks_converts_and_copies(config) -> None:
 
 def test_patched_switches_a_component_to_the_schema_of_its_new_target(hydra_conf) -> None:
     from d2coplan.hydra_config import compose_config, patched
-    from d2coplan.nn.configs import EncoderConfig, FullEncoderConfig
+    from d2coplan.nn.configs import CropEncoderConfig, FullEncoderConfig
 
     config = compose_config(["planner/encoder=crop"])
-    assert type(config.planner.encoder) is EncoderConfig
+    assert type(config.planner.encoder) is CropEncoderConfig
     full = "d2coplan.nn.FullMapEncoder"
     planner = patched(
         config.planner, {"encoder": {"_target_": full, "sparse_first_conv": False}}, "planner"
@@ -178,7 +178,7 @@ def test_patched_switches_a_component_to_the_schema_of_its_new_target(hydra_conf
     assert planner.encoder.sparse_first_conv is False
     assert planner.encoder.channels == config.planner.encoder.channels  # kept from the crop one
     assert planner.gnn == config.planner.gnn
-    assert type(config.planner.encoder) is EncoderConfig
+    assert type(config.planner.encoder) is CropEncoderConfig
 
 
 def test_override_survives_compose_for_any_path(tmp_path) -> None:

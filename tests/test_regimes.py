@@ -76,7 +76,7 @@ def test_frozen_planner_bit_for_bit_and_no_gradient(data, tmp_path: Path) -> Non
     before = _state(planner)
     ctx.pretrained_planner = planner
     dmp_init = _fresh_dmp(ctx)
-    trained = REGIMES["frozen"].train(ctx)
+    trained = REGIMES["frozen"].build(ctx)
     assert trained.planner is planner
     after = planner.state_dict()
     assert all(torch.equal(before[k], after[k]) for k in before), "frozen planner changed"
@@ -88,7 +88,7 @@ def test_frozen_planner_bit_for_bit_and_no_gradient(data, tmp_path: Path) -> Non
 
 def test_frozen_pretrains_when_no_checkpoint(data, tmp_path: Path) -> None:
     ctx = _ctx(data, tmp_path, "frozen")
-    trained = REGIMES["frozen"].train(ctx)
+    trained = REGIMES["frozen"].build(ctx)
     assert {"pretrain", "action_train"} <= set(ctx.stages)
     assert not any(p.requires_grad for p in trained.planner.parameters())
 
@@ -98,7 +98,7 @@ def test_joint_trains_both_and_gradient_reaches_first_dmp_layer(data, tmp_path: 
     torch.manual_seed(ctx.seed)
     planner_init = _state(_planner())
     dmp_init = _fresh_dmp(ctx)
-    trained = REGIMES["joint"].train(ctx)
+    trained = REGIMES["joint"].build(ctx)
     assert set(ctx.stages) == {"action_train"}
     p_after, d_after = trained.planner.state_dict(), trained.dmp.state_dict()
     assert any(not torch.equal(planner_init[k], p_after[k]) for k in planner_init)
@@ -124,7 +124,7 @@ def test_separate_planner_ignores_a_nan_dmp(data, tmp_path: Path, monkeypatch) -
     monkeypatch.setattr(DMP, "forward", nan_forward)
     ctx = _ctx(data, tmp_path / "nan", "separate", pretrained_planner=planner)
     with pytest.raises(FloatingPointError, match="non-finite training loss"):
-        REGIMES["separate"].train(ctx)
+        REGIMES["separate"].build(ctx)
     after = planner.state_dict()
     assert all(torch.equal(reference[k], after[k]) for k in reference)
     assert all(torch.isfinite(v).all() for v in after.values())
@@ -139,7 +139,7 @@ def test_regime_changes_only_its_learnable_set(data, tmp_path: Path, name: str) 
     before = _state(given)
     ctx = _ctx(data, tmp_path, name, pretrained_planner=given)
     dmp_init = _fresh_dmp(ctx)
-    trained = REGIMES[name].train(ctx)
+    trained = REGIMES[name].build(ctx)
     if REGIMES[name].uses_pretrained_planner:
         assert trained.planner is given
         assert all(torch.equal(before[k], v) for k, v in given.state_dict().items())

@@ -55,7 +55,7 @@ def _typed_plugins(obj: Config) -> None:
                 known = sorted(registry)
                 raise ValueError(f"{group}.name={name!r} is not registered; known: {known}")
             entry = registry[name]
-            setattr(obj, group, typed(node, getattr(entry, "config", entry)))
+            setattr(obj, group, typed(node, entry.config))
 
 
 def check_known_keys(node: Any, where: str = "") -> None:

@@ -20,7 +20,7 @@ from hydra.core.config_store import ConfigStore
 from ..mappers import MAPPERS
 from ..nn.configs import EDGE_CONFIGS, ENCODER_CONFIGS, LAYER_CONFIGS
 from ..paths import CONFIG_DIR
-from ..planners.base import PLANNER_SCHEMAS
+from ..planners import PLANNERS
 from ..regimes import REGIMES
 from ..rl.config import RLConfig
 from ..training import TrainConfig
@@ -56,12 +56,12 @@ def schemas() -> dict[tuple[str | None, str], type]:
         ("train", "train_schema"): TrainConfig,
         (None, "rl_schema"): RLConfig,
     }
-    out.update({("planner", f"{k}_schema"): v for k, v in PLANNER_SCHEMAS.items()})
-    out.update({("planner/encoder", f"{k}_schema"): v for k, v in ENCODER_CONFIGS.items()})
-    out.update({("planner/gnn/layer", f"{k}_schema"): v for k, v in LAYER_CONFIGS.items()})
-    out.update({("planner/gnn/edges", f"{k}_schema"): v for k, v in EDGE_CONFIGS.items()})
-    out.update({("mapper", f"{k}_schema"): v for k, v in MAPPERS.items()})
-    out.update({("regime", f"{k}_schema"): v.config for k, v in REGIMES.items()})
+    out.update(PLANNERS.schemas("planner"))
+    out.update(ENCODER_CONFIGS.schemas("planner/encoder"))
+    out.update(LAYER_CONFIGS.schemas("planner/gnn/layer"))
+    out.update(EDGE_CONFIGS.schemas("planner/gnn/edges"))
+    out.update(MAPPERS.schemas("mapper"))
+    out.update(REGIMES.schemas("regime"))
     out.update(_ADDED)
     return out
 

@@ -9,11 +9,11 @@ and ``run(config, output_dir) -> dict`` taking the typed :class:`~d2coplan.confi
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import TYPE_CHECKING
 
 from ..config.store import add_schemas
+from ..registry import Entry, Registry
 from . import closed_loop, dmp, generalization, report, rollout, scaling
 from .report import ReportScaleConfig
 
@@ -21,24 +21,24 @@ if TYPE_CHECKING:
     from ..config.types import Config
 
 
-class Experiment(NamedTuple):
-    """A registry entry: the ``evaluate`` schema and the ``run(config, output_dir)`` executing it."""
+Experiment = Entry
+"""An experiment's registry entry: ``config`` (the ``evaluate`` schema) and ``build``
+(``run(config, output_dir) -> dict``)."""
 
-    config: type
-    run: Callable[[Any, Path], dict]
-
-
-EXPERIMENTS: dict[str, Experiment] = {
-    "scaling": Experiment(scaling.ScalingConfig, scaling.run),
-    "rollout": Experiment(rollout.RolloutConfig, rollout.run),
-    "generalization": Experiment(generalization.GeneralizationConfig, generalization.run),
-    "dmp": Experiment(dmp.DMPExperimentConfig, dmp.run),
-    "report": Experiment(report.ReportConfig, report.run),
-    "closed_loop": Experiment(closed_loop.ClosedLoopConfig, closed_loop.run),
-}
+EXPERIMENTS = Registry(
+    "experiment",
+    {
+        "scaling": Entry(scaling.ScalingConfig, scaling.run),
+        "rollout": Entry(rollout.RolloutConfig, rollout.run),
+        "generalization": Entry(generalization.GeneralizationConfig, generalization.run),
+        "dmp": Entry(dmp.DMPExperimentConfig, dmp.run),
+        "report": Entry(report.ReportConfig, report.run),
+        "closed_loop": Entry(closed_loop.ClosedLoopConfig, closed_loop.run),
+    },
+)
 """``evaluate.kind`` -> its entry (the ConfigStore schema is ``evaluate/<name>_schema``)."""
 
-add_schemas({("evaluate", f"{k}_schema"): v.config for k, v in EXPERIMENTS.items()})
+add_schemas(EXPERIMENTS.schemas("evaluate"))
 add_schemas({("report", "report_schema"): ReportScaleConfig})
 
 
@@ -58,7 +58,8 @@ def run(kind: str, config: Config, output_dir: str | Path) -> dict:
             f"{type(config.evaluate).__name__}, not {entry.config.__name__}: select them with "
             f"evaluate={kind} (or an experiment=<preset> that does)"
         )
-    return entry.run(config, Path(output_dir))
+    assert entry.build is not None
+    return entry.build(config, Path(output_dir))
 
 
 __all__ = ["EXPERIMENTS", "Experiment", "available", "run"]

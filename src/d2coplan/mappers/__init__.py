@@ -5,13 +5,20 @@ its ``_target_`` registered in :data:`MAPPERS`, and ``conf/mapper/<name>.yaml`` 
 schema (see ``examples/custom_mapper``).
 """
 
+from ..registry import Entry, Registry
 from .base import MappedPlanner, Mapper, compose
 from .dmp import DMPMapper, DMPMapperConfig
 from .oracle import OracleMapper, OracleMapperConfig
 
-MAPPERS: dict[str, type] = {"oracle": OracleMapperConfig, "dmp": DMPMapperConfig}
-"""``mapper=<name>`` -> its config dataclass (the ConfigStore schema ``<name>_schema``); a config
-has ``build(world, dmp=None) -> Mapper``."""
+MAPPERS = Registry(
+    "mapper",
+    {
+        "oracle": Entry(OracleMapperConfig, OracleMapperConfig.build),
+        "dmp": Entry(DMPMapperConfig, DMPMapperConfig.build),
+    },
+)
+"""``mapper=<name>`` -> its config dataclass (the ConfigStore schema ``<name>_schema``) and
+``build(config, world, dmp=None) -> Mapper`` (the config's own ``build`` method)."""
 
 
 def register(name: str, config: type) -> None:
@@ -20,12 +27,14 @@ def register(name: str, config: type) -> None:
         raise TypeError(
             f"{config.__name__} needs a build(world, dmp=None) method returning a Mapper"
         )
-    MAPPERS[name] = config
+    MAPPERS.register(name, config, config.build)
 
 
 def build(config: object, world, dmp=None) -> Mapper:
-    """The mapper of a config object (``config.build(world, dmp)``)."""
-    return config.build(world, dmp)  # type: ignore[attr-defined]
+    """The mapper of a config object, built by its registered entry (``config.name``)."""
+    entry = MAPPERS.lookup(str(config.name))  # type: ignore[attr-defined]
+    assert entry.build is not None
+    return entry.build(config, world, dmp)
 
 
 __all__ = [

@@ -10,9 +10,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from ..registry import Entry, Registry
+
 
 @dataclass
-class EncoderConfig:
+class CropEncoderConfig:
     """The crop encoder (``planner/encoder=crop``): CNN over the egocentric window, plus ``pos/G``."""
 
     _target_: str = "d2coplan.nn.CropMapEncoder"  # class built as encoder(in_channels, grid, step, sensing_range)
@@ -34,7 +36,7 @@ class EncoderConfig:
 
 
 @dataclass
-class FullEncoderConfig(EncoderConfig):
+class FullEncoderConfig(CropEncoderConfig):
     """The paper's encoder over the whole ``G x G`` local map (``planner/encoder=full``)."""
 
     _target_: str = "d2coplan.nn.FullMapEncoder"
@@ -77,7 +79,7 @@ class NoEdgesConfig:
 
 
 @dataclass
-class LayerConfig:
+class GraphFilterConfig:
     """A graph layer: any ``MessagePassing`` class as ``_target_`` (``planner/gnn/layer=graph_filter``).
 
     ``planner.gnn.layer._target_=<class>`` works from any option: the option's keys are fitted to
@@ -91,30 +93,30 @@ class LayerConfig:
 
 
 @dataclass
-class TAGLayerConfig(LayerConfig):
+class TAGLayerConfig(GraphFilterConfig):
     _target_: str = "torch_geometric.nn.TAGConv"
     normalize: bool = False  # use the graph shift operator's edge weights as they are
 
 
 @dataclass
-class GCNLayerConfig(LayerConfig):
+class GCNLayerConfig(GraphFilterConfig):
     _target_: str = "torch_geometric.nn.GCNConv"
 
 
 @dataclass
-class GATLayerConfig(LayerConfig):
+class GATLayerConfig(GraphFilterConfig):
     _target_: str = "torch_geometric.nn.GATConv"
     heads: int = 1  # attention heads (concatenated; 1 keeps out_channels)
 
 
 @dataclass
-class SAGELayerConfig(LayerConfig):
+class SAGELayerConfig(GraphFilterConfig):
     _target_: str = "torch_geometric.nn.SAGEConv"
     aggr: str = "mean"  # neighbourhood aggregation: mean | max | sum
 
 
 @dataclass
-class OffsetLayerConfig(LayerConfig):
+class OffsetLayerConfig(GraphFilterConfig):
     _target_: str = "d2coplan.nn.OffsetConv"
     edge_dim: int = 28  # width of the edge features (PairOverlaps: 3 + 25)
     hidden: int = 128  # message width
@@ -137,24 +139,39 @@ class HeadConfig:
     hidden: list[int] = field(default_factory=list)  # hidden widths ([] = one linear layer)
 
 
-ENCODER_CONFIGS: dict[str, type] = {
-    "crop": EncoderConfig,
-    "full": FullEncoderConfig,
-    "counts": CountEncoderConfig,
-}
-"""``planner/encoder/<name>.yaml`` -> its schema."""
+ENCODER_CONFIGS = Registry(
+    "encoder",
+    {
+        "crop": Entry(CropEncoderConfig, None),
+        "full": Entry(FullEncoderConfig, None),
+        "counts": Entry(CountEncoderConfig, None),
+    },
+)
+"""``planner/encoder/<name>.yaml`` -> its schema (built from the schema's ``_target_``)."""
 
-LAYER_CONFIGS: dict[str, type] = {
-    "graph_filter": LayerConfig,
-    "tag": TAGLayerConfig,
-    "gcn": GCNLayerConfig,
-    "gat": GATLayerConfig,
-    "sage": SAGELayerConfig,
-    "offset": OffsetLayerConfig,
-    "greedy": GreedyLayerConfig,
-}
+LAYER_CONFIGS = Registry(
+    "graph layer",
+    {
+        "graph_filter": Entry(GraphFilterConfig, None),
+        "tag": Entry(TAGLayerConfig, None),
+        "gcn": Entry(GCNLayerConfig, None),
+        "gat": Entry(GATLayerConfig, None),
+        "sage": Entry(SAGELayerConfig, None),
+        "offset": Entry(OffsetLayerConfig, None),
+        "greedy": Entry(GreedyLayerConfig, None),
+    },
+)
 """``planner/gnn/layer/<name>.yaml`` -> its schema (the group stays open to any MessagePassing)."""
 
-EDGE_CONFIGS: dict[str, type] = {"pair_overlaps": EdgesConfig, "none": NoEdgesConfig}
+EDGE_CONFIGS = Registry(
+    "edges",
+    {"pair_overlaps": Entry(EdgesConfig, None), "none": Entry(NoEdgesConfig, None)},
+)
 """``planner/gnn/edges/<name>.yaml`` -> its schema (``none``: no edge features; a ``null`` group,
 as in ``experiment=paper``: offset and distance for the layers that take ``edge_attr``)."""
+
+EncoderConfig = CropEncoderConfig
+"""Former name of :class:`CropEncoderConfig` (the crop encoder's config)."""
+
+LayerConfig = GraphFilterConfig
+"""Former name of :class:`GraphFilterConfig` (the paper's graph filter)."""

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import warnings
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 import torch
 
 from ..nn.configs import HeadConfig
+from ..registry import Entry, Registry
 from ..world import Scenes, WorldConfig
 from .classical import DecentralizedGreedy, Expert, RandomPlanner
 from .learned import LearnedPlanner
@@ -82,54 +82,58 @@ ClassicalPlannerSchema = ClassicalPlannerConfig
 """Former name of :class:`ClassicalPlannerConfig`."""
 
 
-PLANNER_SCHEMAS: dict[str, type] = {"d2coplan": D2CoPlanConfig, "classical": ClassicalPlannerConfig}
-"""ConfigStore schemas of ``conf/planner`` (``<key>_schema``)."""
-
-ALIASES = {"gnn": "d2coplan"}
-"""Former names, still accepted."""
-
-
-def _learned(world: WorldConfig, checkpoint: str | None = None, **kw: Any) -> Planner:
-
+def _learned(
+    world: WorldConfig,
+    checkpoint: str | None = None,
+    device: str | torch.device = "cpu",
+    trusted_modules: Iterable[str] = (),
+    **_: Any,
+) -> Planner:
     if checkpoint is None:
         raise ValueError("planner d2coplan needs a checkpoint (planner.checkpoint=PATH/planner.pt)")
-    return LearnedPlanner.from_checkpoint(checkpoint, world, **kw)
+    return LearnedPlanner.from_checkpoint(checkpoint, world, device, trusted_modules)
 
 
 def _expert_loop(world: WorldConfig, **_: Any) -> Planner:
-
     return lambda scenes: expert_ref(world, scenes)
 
 
-def _classical(name: str) -> Callable[..., Planner]:
-    def make(world: WorldConfig, seed: int = 0, **_: Any) -> Planner:
-
-        cls = {"expert": Expert, "dg": DecentralizedGreedy, "random": RandomPlanner}[name]
-        return cls(world, seed=seed) if name == "random" else cls(world)
-
-    return make
+def _expert(world: WorldConfig, **_: Any) -> Planner:
+    return Expert(world)
 
 
-PLANNERS: dict[str, Callable[..., Planner]] = {
-    "expert": _classical("expert"),
-    "dg": _classical("dg"),
-    "random": _classical("random"),
-    "d2coplan": _learned,
-    "expert_loop": _expert_loop,
-}
-"""Planner name -> ``factory(world, checkpoint=, seed=, device=, trusted_modules=)``."""
+def _dg(world: WorldConfig, **_: Any) -> Planner:
+    return DecentralizedGreedy(world)
+
+
+def _random(world: WorldConfig, seed: int = 0, **_: Any) -> Planner:
+    return RandomPlanner(world, seed=seed)
+
+
+PLANNERS = Registry(
+    "planner",
+    {
+        "expert": Entry(ClassicalPlannerConfig, _expert),
+        "dg": Entry(ClassicalPlannerConfig, _dg),
+        "random": Entry(ClassicalPlannerConfig, _random),
+        "d2coplan": Entry(D2CoPlanConfig, _learned),
+        "expert_loop": Entry(None, _expert_loop),  # the loop Expert, for timing (no YAML)
+    },
+    aliases={"gnn": "d2coplan"},
+)
+"""``planner=<name>`` -> its schema and ``build(world, checkpoint=, seed=, device=,
+trusted_modules=)``."""
+
+PLANNER_SCHEMAS: dict[str, type] = {k: e.config for k, e in PLANNERS.items() if e.config}
+"""Former view of the schemas of ``conf/planner`` (now :data:`PLANNERS` entries' ``config``)."""
+
+ALIASES = PLANNERS.aliases
+"""Former names, still accepted."""
 
 
 def canonical_name(name: str) -> str:
     """The registry name of ``name`` (aliases resolved, with a deprecation warning)."""
-    if name in ALIASES:
-        warnings.warn(
-            f"planner name {name!r} is an alias of {ALIASES[name]!r}", DeprecationWarning, 2
-        )
-        return ALIASES[name]
-    if name not in PLANNERS:
-        raise ValueError(f"unknown planner {name!r}; allowed: {sorted(PLANNERS)}")
-    return name
+    return PLANNERS.canonical(name)
 
 
 def make_planner(
@@ -142,7 +146,8 @@ def make_planner(
     trusted_modules: Iterable[str] = (),
 ) -> Planner:
     """The planner registered as ``name`` for ``world`` (``d2coplan`` loads ``checkpoint``)."""
-    name = canonical_name(name)
-    if name == "d2coplan":
-        return _learned(world, checkpoint, device=device, trusted_modules=trusted_modules)
-    return PLANNERS[name](world, seed=seed)
+    build = PLANNERS.lookup(name).build
+    assert build is not None
+    return build(
+        world, checkpoint=checkpoint, seed=seed, device=device, trusted_modules=trusted_modules
+    )

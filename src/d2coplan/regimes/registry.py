@@ -3,28 +3,33 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import NamedTuple
 
+from ..registry import Entry, Registry
 from . import frozen, joint, separate
 from .base import RegimeConfig, RegimeContext, Trained
 
+Regime = Entry
+"""A regime's registry entry: ``config`` (its schema), ``build`` (``train(ctx) -> Trained``) and
+the flag ``uses_pretrained_planner`` (it reuses a planner pre-trained on true maps)."""
 
-class Regime(NamedTuple):
-    """A registry entry: the config schema, the train function and what the regime reuses."""
-
-    config: type[RegimeConfig]
-    train: Callable[[RegimeContext], Trained]
-    uses_pretrained_planner: bool  # reuses a planner pre-trained on true maps (shareable)
-
-
-REGIMES: dict[str, Regime] = {
-    "separate": Regime(separate.SeparateConfig, separate.train, True),
-    "joint": Regime(joint.JointConfig, joint.train, False),
-    "frozen": Regime(frozen.FrozenConfig, frozen.train, True),
-}
+REGIMES = Registry(
+    "regime",
+    {
+        "separate": Entry(
+            separate.SeparateConfig, separate.train, {"uses_pretrained_planner": True}
+        ),
+        "joint": Entry(joint.JointConfig, joint.train, {"uses_pretrained_planner": False}),
+        "frozen": Entry(frozen.FrozenConfig, frozen.train, {"uses_pretrained_planner": True}),
+    },
+)
 """``regime=<name>`` -> its entry (the ConfigStore schema is ``regime/<name>_schema``)."""
 
 
-def register(name: str, config: type[RegimeConfig], train, uses_pretrained_planner: bool) -> None:
+def register(
+    name: str,
+    config: type[RegimeConfig],
+    train: Callable[[RegimeContext], Trained],
+    uses_pretrained_planner: bool,
+) -> None:
     """Add a regime (a user's own, e.g. from ``examples/custom_regime``) to :data:`REGIMES`."""
-    REGIMES[name] = Regime(config, train, uses_pretrained_planner)
+    REGIMES.register(name, config, train, uses_pretrained_planner=uses_pretrained_planner)

@@ -102,7 +102,7 @@ def run_context(ctx: RegimeContext) -> tuple[dict[str, Any], Trained, dict[str, 
     ctx.output_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     name = ctx.options.name
-    trained = REGIMES[name].train(ctx)
+    trained = REGIMES[name].build(ctx)
     t1 = time.perf_counter()
     metrics, per = score(ctx, trained)
     ctx.timings["score_s"] = time.perf_counter() - t1

@@ -1,7 +1,7 @@
 # The crop encoder (d2coplan.nn.CropMapEncoder): the CNN over each robot's egocentric window
 # (2 (step + sensing_range) + 1 = 53 cells a side) plus its position / G; learns faster on a CPU.
 defaults:
-  - crop_schema  # typed schema (d2coplan.nn.configs.EncoderConfig)
+  - crop_schema  # typed schema (d2coplan.nn.configs.CropEncoderConfig)
   - _self_
 
 _target_: d2coplan.nn.CropMapEncoder  # class built as encoder(in_channels, grid, step, sensing_range)
