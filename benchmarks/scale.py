@@ -46,7 +46,7 @@ from pathlib import Path
 import psutil
 import torch
 
-from d2coplan.data.batch import graph_batch, scenes_to_batch
+from d2coplan.batch import graph_batch, scenes_to_batch
 from d2coplan.mappers import MappedPlanner
 from d2coplan.mappers.dmp import DMPMapper, DMPMapperConfig
 from d2coplan.nn import D2CoPlan

@@ -18,7 +18,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from d2coplan.data.batch import scenes_to_batch
+from d2coplan.batch import scenes_to_batch
 from d2coplan.nn import D2CoPlan
 from d2coplan.nn.perf import keep_freed_memory
 from d2coplan.world import N_ACTIONS, WorldConfig, sample_scenes, shift_operator

@@ -164,3 +164,55 @@ def test_custom_mapper_example_composes_and_plans(tmp_path: Path, monkeypatch) -
     finally:
         MAPPERS.unregister("last_seen")
         GlobalHydra.instance().clear()
+
+
+def test_custom_mapper_example_trains_through_a_regime_and_is_scored(
+    tmp_path: Path, monkeypatch
+) -> None:
+    """``mapper=last_seen regime=frozen``: the static planner (trained, cached), the user's mapper
+    built by its registry entry, and the regime's scores, equal to the same compositions
+    recomputed here on the same test episodes."""
+    from d2coplan.data import load_or_generate_moving
+    from d2coplan.mappers import MAPPERS, MappedPlanner
+    from d2coplan.planners import load_planner, make_planner
+    from d2coplan.world import WorldConfig, coverage
+
+    run = tmp_path / "run"
+    proc = _train(
+        "mapper=last_seen",
+        "hydra.searchpath=[file://examples/custom_mapper/conf]",
+        "regime=frozen",
+        *[o for o in TINY_REGIME if "map_train" not in o],
+        f"hydra.run.dir={run}",
+        tmp=tmp_path,
+        pythonpath="examples/custom_mapper",
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    m = json.loads((run / "metrics.json").read_text())
+    assert m["regime"] == "frozen" and m["pretrained_planner"]["source"] == "static"
+    assert not (run / "dmp.pt").exists() and (run / "planner.pt").is_file()
+    assert "action_train" not in m["stages"]  # a mapper without parameters learns nothing
+    assert m["map_iou"] is None  # nan (written as null): no learned map to score
+
+    monkeypatch.syspath_prepend(str(ROOT / "examples" / "custom_mapper"))
+    try:
+        from last_seen import LastSeenMapper
+
+        world = WorldConfig(grid=40, step=8, sensing_range=3, comm_range=12.0, moving=True)
+        data, _, hit = load_or_generate_moving(world, 10, 4, 0, cache_dir=tmp_path / "cache")
+        assert hit  # the very episodes the run scored
+        ep = data.episodes(data.split("test"))
+        planner = load_planner(run / "planner.pt", world)
+        mapper = LastSeenMapper(world)
+        want = {
+            "dmp_dg": MappedPlanner(mapper, make_planner("dg", world), world)(ep),
+            "dmp_d2coplan": MappedPlanner(mapper, planner, world)(ep),
+        }
+    finally:
+        MAPPERS.unregister("last_seen")
+    per = json.loads((run / "coverage_per_scene.json").read_text())
+    for name, acts in want.items():
+        assert per[name] == coverage(world, ep.next_scenes, acts).tolist(), name
+    assert all(a <= b for a, b in zip(per["dmp_dg"], per["oracle_expert"], strict=True)) or (
+        m["coverage_dmp_dg"] <= m["coverage_oracle_expert"]
+    )

@@ -28,6 +28,7 @@ from .hydra_config import (
     load,
     restore_first_config,
 )
+from .mappers import MAPPERS
 from .nn import flush_denormals, keep_freed_memory
 from .pipeline import METRICS_FILE, run_regime, train_planner, world_of
 
@@ -46,7 +47,7 @@ def main(cfg: DictConfig) -> float:
     out = Path(HydraConfig.get().runtime.output_dir)
     first = keep_first_config(out, resume=run.train.resume) if distributed.env_rank() == 0 else None
     try:
-        if run.mapper.name == "oracle":
+        if not MAPPERS.lookup(str(run.mapper.name)).needs_regime:  # the Oracle: static training
             world = world_of(run.world)
             metrics = train_planner(
                 world, run.planner, run.data, run.train, out, run.seed, run.device

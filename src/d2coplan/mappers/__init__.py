@@ -13,12 +13,14 @@ from .oracle import OracleMapper, OracleMapperConfig
 MAPPERS = Registry(
     "mapper",
     {
-        "oracle": Entry(OracleMapperConfig, OracleMapperConfig.build),
-        "dmp": Entry(DMPMapperConfig, DMPMapperConfig.build),
+        "oracle": Entry(OracleMapperConfig, OracleMapperConfig.build, {"needs_regime": False}),
+        "dmp": Entry(DMPMapperConfig, DMPMapperConfig.build, {"needs_regime": True}),
     },
 )
 """``mapper=<name>`` -> its config dataclass (the ConfigStore schema ``<name>_schema``) and
-``build(config, world, dmp=None) -> Mapper`` (the config's own ``build`` method)."""
+``build(config, world, dmp=None) -> Mapper`` (the config's own ``build`` method); the flag
+``needs_regime``: ``python -m d2coplan.train`` trains it under ``regime`` (the Oracle: the static
+planner alone)."""
 
 
 def register(name: str, config: type) -> None:
@@ -27,7 +29,7 @@ def register(name: str, config: type) -> None:
         raise TypeError(
             f"{config.__name__} needs a build(world, dmp=None) method returning a Mapper"
         )
-    MAPPERS.register(name, config, config.build)
+    MAPPERS.register(name, config, config.build, needs_regime=True)
 
 
 def build(config: object, world, dmp=None) -> Mapper:

@@ -20,7 +20,6 @@ import torch
 from torch import nn
 
 from ..data.moving import MovingDataset
-from ..mappers.dmp import DMPMapperConfig
 from ..nn.dmp import DMP
 from ..training import TrainConfig, fit
 from ..world import WorldConfig
@@ -77,7 +76,7 @@ class RegimeContext:
     world: WorldConfig
     data: MovingDataset
     options: RegimeConfig
-    dmp_options: DMPMapperConfig
+    dmp_options: Any  # the mapper's config (DMPMapperConfig, or a registered mapper's)
     make_planner: Callable[[], nn.Module]  # a fresh, untrained D2CoPlan
     output_dir: Path
     seed: int = 0
@@ -89,8 +88,19 @@ class RegimeContext:
     timings: dict[str, float] = field(default_factory=dict)
     stages: dict[str, dict[str, Any]] = field(default_factory=dict)
 
+    @property
+    def learned_mapper(self) -> bool:
+        """Whether the mapper has parameters to train (its config has ``make_dmp``, as the DMP's)."""
+        return callable(getattr(self.dmp_options, "make_dmp", None))
+
     def make_dmp(self) -> DMP:
         """A fresh DMP for the world's history length."""
+        if not self.learned_mapper:
+            name = getattr(self.dmp_options, "name", type(self.dmp_options).__name__)
+            raise ValueError(
+                f"mapper={name} has no parameters to train (its config has no make_dmp); "
+                "regime=frozen runs it with the pre-trained planner"
+            )
         return self.dmp_options.make_dmp(self.world).to(self.device)
 
     def split(self, name: str, limit: int | None) -> torch.Tensor:
@@ -101,9 +111,9 @@ class RegimeContext:
 
 @dataclass
 class Trained:
-    """A regime's result: the DMP and the planner to compose."""
+    """A regime's result: the DMP (``None`` for a mapper without parameters) and the planner."""
 
-    dmp: DMP
+    dmp: DMP | None
     planner: nn.Module
 
 

@@ -34,6 +34,8 @@ def train(ctx: RegimeContext) -> Trained:
             raise ValueError("regime=frozen without planner.checkpoint needs regime.pretrain")
         planner = pretrain_planner(ctx)
     freeze(planner)
+    if not ctx.learned_mapper:  # a fixed mapper (examples/custom_mapper): nothing to train
+        return Trained(None, planner)
     torch.manual_seed(ctx.seed + 1)
     chain = DMPPlanner(ctx.make_dmp(), planner)
     fit_stage(

@@ -14,7 +14,6 @@ from torch import nn
 
 from ..data.moving import MovingDataset, load_or_generate_moving, moving_config
 from ..io import atomic_write_json, atomic_write_text
-from ..mappers.dmp import DMPMapperConfig
 from ..nn.checkpoint import read_checkpoint, save_checkpoint, write_checkpoint
 from ..nn.dmp import DMP
 from ..paths import DMP_FILE, METRICS_FILE, PER_SCENE_FILE, PLANNER_FILE, resolve_path
@@ -28,7 +27,7 @@ from .scoring import score
 def make_context(
     world: WorldConfig,
     regime: RegimeConfig,
-    mapper: DMPMapperConfig,
+    mapper: Any,  # the mapper's config (a registered mapper's)
     make_planner: Callable[[], nn.Module],
     output_dir: str | Path,
     train: TrainConfig | None = None,
@@ -75,17 +74,21 @@ def make_context(
 
 
 def save_trained(ctx: RegimeContext, trained: Trained) -> dict[str, str]:
-    """``dmp.pt`` and ``planner.pt`` in the output dir, in the one checkpoint format."""
-    d = trained.dmp
-    spec = d.spec
+    """``dmp.pt`` (when the mapper learned one) and ``planner.pt`` in the output dir, in the one
+    checkpoint format."""
     world = ctx.world.to_dict()
-    dmp_path = ctx.output_dir / DMP_FILE
-    state = {k: v.detach().cpu() for k, v in d.state_dict().items()}
-    extra = {"world": world, "mapper": {"threshold": ctx.dmp_options.threshold}}
-    write_checkpoint(dmp_path, "dmp", state, spec, extra)
+    out = {}
+    d = trained.dmp
+    if d is not None:
+        dmp_path = ctx.output_dir / DMP_FILE
+        state = {k: v.detach().cpu() for k, v in d.state_dict().items()}
+        extra = {"world": world, "mapper": {"threshold": ctx.dmp_options.threshold}}
+        write_checkpoint(dmp_path, "dmp", state, d.spec, extra)
+        out["dmp_checkpoint"] = str(dmp_path)
     planner_path = ctx.output_dir / PLANNER_FILE
     save_checkpoint(planner_path, trained.planner, {"world": world})
-    return {"dmp_checkpoint": str(dmp_path), "planner_checkpoint": str(planner_path)}
+    out["planner_checkpoint"] = str(planner_path)
+    return out
 
 
 def load_dmp(path: str | Path) -> DMP:

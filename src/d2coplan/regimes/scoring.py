@@ -7,6 +7,7 @@ import math
 import torch
 
 from ..mappers import DMPMapper, MappedPlanner, OracleMapper
+from ..mappers import build as build_mapper
 from ..nn.dmp import DMPPlanner, map_iou, weighted_map_loss
 from ..planners import make_planner
 from ..world import coverage
@@ -25,6 +26,8 @@ def score(
     world, o = ctx.world, ctx.dmp_options
     if index is None:
         index = ctx.split("test", ctx.options.eval_scenes)
+    if trained.dmp is None:
+        return _score_fixed_mapper(ctx, trained, index)
     dmp, planner = trained.dmp.eval(), trained.planner.eval()
     chain = DMPPlanner(dmp, planner)
     oracle, dmp_mapper = OracleMapper(world), DMPMapper(dmp, world, o.threshold)
@@ -68,6 +71,46 @@ def score(
         m[f"ratio_{name}"] = float((c / oracle_cov).mean())
     m["map_weighted_ce"] = ce_num / ce_den if ce_den else math.nan
     m["map_iou"] = inter / union if union else 1.0
+    m["accuracy_dmp_d2coplan"] = correct / max(1, total)
+    return m, per
+
+
+def _score_fixed_mapper(
+    ctx: RegimeContext, trained: Trained, index: torch.Tensor
+) -> tuple[dict[str, float], dict[str, list[float]]]:
+    """:func:`score` for a registered mapper without parameters (built by its registry entry):
+    the same four compositions on the same test episodes; no map loss (``nan``); the accuracy of
+    mapper + D2CoPlan against the Expert's labels."""
+    world = ctx.world
+    planner = trained.planner.eval()
+    mapper = build_mapper(ctx.dmp_options, world)
+    oracle = OracleMapper(world)
+    bs = int(ctx.options.eval_batch_size)
+    methods = {
+        "oracle_expert": MappedPlanner(oracle, make_planner("expert", world), world, bs),
+        "dmp_dg": MappedPlanner(mapper, make_planner("dg", world), world, bs),
+        "dmp_d2coplan": MappedPlanner(mapper, planner, world, bs),
+        "oracle_d2coplan": MappedPlanner(oracle, planner, world, bs),
+    }
+    per: dict[str, list[float]] = {k: [] for k in methods}
+    correct = total = 0
+    for i in range(0, len(index), bs):
+        idx = index[i : i + bs]
+        ep = ctx.data.episodes(idx)
+        for name, planner_fn in methods.items():
+            acts = planner_fn(ep)
+            per[name] += coverage(world, ep.next_scenes, acts).tolist()
+            if name == "dmp_d2coplan":
+                labels = ctx.data.actions(idx)
+                correct += int((acts == labels).sum())
+                total += int(labels.numel())
+    oracle_cov = torch.tensor(per["oracle_expert"], dtype=torch.float64).clamp_min(1)
+    m: dict[str, float] = {"n_test_scored": len(index)}
+    for name, vals in per.items():
+        c = torch.tensor(vals, dtype=torch.float64)
+        m[f"coverage_{name}"] = float(c.mean())
+        m[f"ratio_{name}"] = float((c / oracle_cov).mean())
+    m["map_weighted_ce"] = m["map_iou"] = math.nan
     m["accuracy_dmp_d2coplan"] = correct / max(1, total)
     return m, per
 
