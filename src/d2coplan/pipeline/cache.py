@@ -254,17 +254,16 @@ def train_or_reuse(
     manifest, folder, reused, seconds = _entry("planner", key, payload, root, build, loads, label)
     metrics = dict(manifest.get("result") or {})
     metrics["checkpoint"] = str(folder / PLANNER_FILE)
-    return Reuse(
-        kind="planner",
-        key=key,
-        folder=folder,
-        reused=reused,
-        seconds=seconds,
-        trained_s=float(manifest.get("trained_s", 0.0)),
-        created=str(manifest.get("created", "")),
-        checkpoint=folder / PLANNER_FILE,
+    return _reuse(
+        "planner",
+        key,
+        folder,
+        reused,
+        seconds,
+        manifest,
+        label,
         metrics=metrics,
-        label=label,
+        checkpoint=folder / PLANNER_FILE,
     )
 
 
@@ -281,6 +280,21 @@ def run_or_reuse(
     manifest, folder, reused, seconds = _entry(
         kind, key, payload, Path(root) / "experiments", run, lambda f: True, label
     )
+    return _reuse(kind, key, folder, reused, seconds, manifest, label)
+
+
+def _reuse(
+    kind: str,
+    key: str,
+    folder: Path,
+    reused: bool,
+    seconds: float,
+    manifest: dict[str, Any],
+    label: str,
+    **fields: Any,
+) -> Reuse:
+    """The :class:`Reuse` record of a cache entry (its manifest's result as ``metrics``)."""
+    fields.setdefault("metrics", dict(manifest.get("result") or {}))
     return Reuse(
         kind=kind,
         key=key,
@@ -289,8 +303,8 @@ def run_or_reuse(
         seconds=seconds,
         trained_s=float(manifest.get("trained_s", 0.0)),
         created=str(manifest.get("created", "")),
-        metrics=dict(manifest.get("result") or {}),
         label=label,
+        **fields,
     )
 
 

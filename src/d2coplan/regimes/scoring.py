@@ -32,12 +32,7 @@ def score(
     chain = DMPPlanner(dmp, planner)
     oracle, dmp_mapper = OracleMapper(world), DMPMapper(dmp, world, o.threshold)
     bs = int(ctx.options.eval_batch_size)
-    methods = {
-        "oracle_expert": MappedPlanner(oracle, make_planner("expert", world), world, bs),
-        "dmp_dg": MappedPlanner(dmp_mapper, make_planner("dg", world), world, bs),
-        "dmp_d2coplan": MappedPlanner(dmp_mapper, planner, world, bs),
-        "oracle_d2coplan": MappedPlanner(oracle, planner, world, bs),
-    }
+    methods = _methods(world, oracle, dmp_mapper, planner, bs)
     per: dict[str, list[float]] = {k: [] for k in methods}
     weights = tuple(float(w) for w in o.loss_weights)
     ce_num = ce_den = 0.0
@@ -63,12 +58,7 @@ def score(
         pred = chain(batch).argmax(-1)
         correct += int((pred == batch.y).sum())
         total += int(batch.y.numel())
-    oracle_cov = torch.tensor(per["oracle_expert"], dtype=torch.float64).clamp_min(1)
-    m: dict[str, float] = {"n_test_scored": len(index)}
-    for name, vals in per.items():
-        c = torch.tensor(vals, dtype=torch.float64)
-        m[f"coverage_{name}"] = float(c.mean())
-        m[f"ratio_{name}"] = float((c / oracle_cov).mean())
+    m = _coverage_metrics(per, len(index))
     m["map_weighted_ce"] = ce_num / ce_den if ce_den else math.nan
     m["map_iou"] = inter / union if union else 1.0
     m["accuracy_dmp_d2coplan"] = correct / max(1, total)
@@ -86,12 +76,7 @@ def _score_fixed_mapper(
     mapper = build_mapper(ctx.dmp_options, world)
     oracle = OracleMapper(world)
     bs = int(ctx.options.eval_batch_size)
-    methods = {
-        "oracle_expert": MappedPlanner(oracle, make_planner("expert", world), world, bs),
-        "dmp_dg": MappedPlanner(mapper, make_planner("dg", world), world, bs),
-        "dmp_d2coplan": MappedPlanner(mapper, planner, world, bs),
-        "oracle_d2coplan": MappedPlanner(oracle, planner, world, bs),
-    }
+    methods = _methods(world, oracle, mapper, planner, bs)
     per: dict[str, list[float]] = {k: [] for k in methods}
     correct = total = 0
     for i in range(0, len(index), bs):
@@ -104,15 +89,31 @@ def _score_fixed_mapper(
                 labels = ctx.data.actions(idx)
                 correct += int((acts == labels).sum())
                 total += int(labels.numel())
+    m = _coverage_metrics(per, len(index))
+    m["map_weighted_ce"] = m["map_iou"] = math.nan
+    m["accuracy_dmp_d2coplan"] = correct / max(1, total)
+    return m, per
+
+
+def _methods(world, oracle, mapper, planner, bs: int) -> dict[str, MappedPlanner]:
+    """The four compositions every regime is scored on (``dmp_*``: the regime's mapper)."""
+    return {
+        "oracle_expert": MappedPlanner(oracle, make_planner("expert", world), world, bs),
+        "dmp_dg": MappedPlanner(mapper, make_planner("dg", world), world, bs),
+        "dmp_d2coplan": MappedPlanner(mapper, planner, world, bs),
+        "oracle_d2coplan": MappedPlanner(oracle, planner, world, bs),
+    }
+
+
+def _coverage_metrics(per: dict[str, list[float]], n: int) -> dict[str, float]:
+    """Mean coverage and mean per-episode ratio to Oracle + Expert of every composition."""
     oracle_cov = torch.tensor(per["oracle_expert"], dtype=torch.float64).clamp_min(1)
-    m: dict[str, float] = {"n_test_scored": len(index)}
+    m: dict[str, float] = {"n_test_scored": n}
     for name, vals in per.items():
         c = torch.tensor(vals, dtype=torch.float64)
         m[f"coverage_{name}"] = float(c.mean())
         m[f"ratio_{name}"] = float((c / oracle_cov).mean())
-    m["map_weighted_ce"] = m["map_iou"] = math.nan
-    m["accuracy_dmp_d2coplan"] = correct / max(1, total)
-    return m, per
+    return m
 
 
 def _to_device(batch, device: torch.device):
