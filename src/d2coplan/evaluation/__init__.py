@@ -1,7 +1,13 @@
 """Scoring planners against a reference: one-step test scenes (:mod:`.scoring`), closed-loop
 episodes (:mod:`.closed_loop`), and paired bootstrap intervals for every "A beats B" claim."""
 
-from .closed_loop import baseline_policies, compare, episode_rewards
+from .closed_loop import (
+    baseline_policies,
+    compare,
+    episode_rewards,
+    episode_targets,
+    per_step_ratio,
+)
 from .scoring import INTERVALS, ROWS, format_interval, format_table, paired_bootstrap, score_test
 
 __all__ = [
@@ -10,8 +16,10 @@ __all__ = [
     "baseline_policies",
     "compare",
     "episode_rewards",
+    "episode_targets",
     "format_interval",
     "format_table",
     "paired_bootstrap",
+    "per_step_ratio",
     "score_test",
 ]

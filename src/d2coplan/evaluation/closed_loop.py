@@ -3,6 +3,7 @@ their per-step team coverage is compared with paired bootstrap intervals over th
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import torch
@@ -29,6 +30,7 @@ def episode_rewards(
     covered_once: bool,
     episodes: int,
     seed: int,
+    obs: str = "window",
 ) -> torch.Tensor:
     """Team coverage per step of ``policy`` on ``episodes`` seeded episodes: float64 ``[E, T]``."""
 
@@ -39,16 +41,33 @@ def episode_rewards(
         max_steps=steps,
         covered_once=covered_once,
         seed=seed,
+        obs=obs,
     )
     env.set_seed(seed)
     r = env.rollout(steps, policy)
     return r["next", "agents", "reward"][..., 0, 0].double()  # team reward, [E, T]
 
 
+@torch.no_grad()
+def episode_targets(world: WorldConfig, n_robots: int, episodes: int, seed: int) -> torch.Tensor:
+    """Targets of each of the seeded episodes of :func:`episode_rewards`: float64 ``[E]``.
+
+    With ``covered_once`` a target counts once per episode, so this bounds every planner's
+    episode coverage (moving targets: the episode's target identities, counted).
+    """
+    env = CoverageEnv(num_envs=episodes, n_robots=n_robots, world=world, seed=seed)
+    env.set_seed(seed)
+    env.reset()
+    return env.scenes().targets.flatten(1).sum(1, dtype=torch.float64)
+
+
 def baseline_policies(
-    world: WorldConfig, covered_once: bool, names: list[str], seed: int = 0
+    world: WorldConfig, covered_once: bool, names: list[str], seed: int = 0, obs: str = "window"
 ) -> dict[str, Any]:
-    """TorchRL policies for ``random``, ``dg`` (agents' keys only) and ``expert`` (privileged)."""
+    """TorchRL policies for ``random``, ``dg`` (agents' keys only) and ``expert`` (privileged).
+
+    ``obs`` is the env's observation layout (``CoverageEnv(obs=...)``) that DG reads.
+    """
 
     out: dict[str, Any] = {}
     for name in names:
@@ -56,7 +75,7 @@ def baseline_policies(
             out[name] = RandomPolicy(seed)
         elif name == "dg":
             out[name] = DecentralizedPolicy(
-                make_planner("dg", world), world, covered_once=covered_once
+                make_planner("dg", world), world, obs=obs, covered_once=covered_once
             )
         elif name == "expert":
             key = UNCOVERED_KEY if covered_once else TARGETS_KEY
@@ -70,15 +89,22 @@ def compare(
     others: list[str],
     reference: str = "expert",
     n_boot: int = 2000,
+    ceiling: torch.Tensor | None = None,
 ) -> dict[str, Any]:
     """Means and paired intervals of ``against - other`` per episode, in Expert points.
 
     ``per_step``: name -> float ``[E, T]``. Returns ``{"mean": {name: coverage}, "ratio":
-    {name: % of reference}, "diff": {other: {"mean", "low", "high", "n"} in points}}``.
+    {name: % of reference}, "diff": {other: {"mean", "low", "high", "n"} in points}}``; with
+    ``ceiling`` (``[E]``, e.g. :func:`episode_targets` under ``covered_once``) also
+    ``"ceiling": {"targets": mean, "ratio": {name: % of the ceiling}}``.
     """
     cum = {k: v.sum(1) for k, v in per_step.items()}
     ref = cum.get(reference)
     out: dict[str, Any] = {"mean": {k: float(v.mean()) for k, v in cum.items()}}
+    if ceiling is not None:
+        top = float(ceiling.double().mean())
+        pct = {k: 100.0 * float(v.mean()) / max(top, 1e-9) for k, v in cum.items()}
+        out["ceiling"] = {"targets": top, "ratio": pct}
     if ref is None:
         return out
     scale = 100.0 / float(ref.mean().clamp_min(1e-9))
@@ -90,3 +116,14 @@ def compare(
             if o in cum and o != against
         }
     return out
+
+
+def per_step_ratio(per_step: dict[str, torch.Tensor], reference: str = "expert") -> dict[str, list]:
+    """Mean coverage at each step as % of ``reference``'s mean at that step: name -> ``[T]``
+    (NaN where the reference covers nothing at a step); ``{}`` without the reference."""
+    ref = per_step.get(reference)
+    if ref is None:
+        return {}
+    base = ref.double().mean(0)
+    scale = torch.where(base > 0, 100.0 / base.clamp_min(1e-9), torch.full_like(base, math.nan))
+    return {k: (v.double().mean(0) * scale).tolist() for k, v in per_step.items()}

@@ -1,13 +1,18 @@
 """Closed-loop benchmark (``python -m d2coplan.evaluate experiment=closed_loop``).
 
 Cumulative team coverage over episodes of every length in ``evaluate.steps`` (default 10 and 20),
-static and moving targets, with and without ``covered_once``, for Random, DG, the Expert
-replanning greedily every step (centralized, privileged), the imitation D2CoPlan
+static and moving targets, with and without ``covered_once``, for every team size in
+``evaluate.n_robots`` (default 20), then each explicit ``evaluate.settings`` entry (default: the
+covered_once settings with headroom, 5 robots with T = 5 and 10 robots with T = 3, where the
+per-step Expert covers 68.5 % and 77.3 % of the targets, paper world, 64 episodes), for Random, DG,
+the Expert replanning greedily every step (centralized, privileged), the imitation D2CoPlan
 (``planner.checkpoint``) and the RL-fine-tuned D2CoPlan (``evaluate.rl_checkpoint``, an
 ``rl_planner.pt`` of ``python -m d2coplan.rl``). Every planner of a setting drives the same
 seeded episodes (the env is reseeded before each); differences are reported with paired bootstrap
 intervals (:func:`~d2coplan.evaluation.paired_bootstrap`) over episodes, in points of the Expert's
-coverage. Writes ``closed_loop.md``, ``closed_loop.json`` and ``closed_loop_coverage.png``.
+coverage. With ``covered_once`` the episode's target count bounds every planner's coverage: the
+table also gives each planner's coverage in % of it. Writes ``closed_loop.md``,
+``closed_loop.json`` and ``closed_loop_coverage.png`` (per-step coverage in % of the reference).
 
 With ``covered_once`` the Expert plans on ``("privileged", "uncovered_targets")``; DG, Random and
 both D2CoPlans read only ``("agents", ...)`` keys (their windows drop what the team covered; the
@@ -21,11 +26,18 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..evaluation import baseline_policies, compare, episode_rewards
+from ..evaluation import (
+    baseline_policies,
+    compare,
+    episode_rewards,
+    episode_targets,
+    per_step_ratio,
+)
 from ..io import atomic_write_text
 from ..paths import resolve_path
 from ..pipeline import world_of
@@ -35,6 +47,54 @@ from ..rl.ppo import load_imitation, load_rl_planner
 from ..world import WorldConfig
 
 PLANNERS = ("random", "dg", "expert", "imitation", "rl")
+SETTING_KEYS = ("n_robots", "steps", "moving", "covered_once")
+
+
+@dataclass
+class ClosedLoopSetting:
+    """One explicit setting of ``evaluate.settings`` (checked by :class:`ClosedLoopConfig`)."""
+
+    n_robots: int = 20  # robots per episode
+    steps: int = 20  # episode length T
+    moving: bool = False  # moving targets
+    covered_once: bool = False  # a target counts once per episode
+
+
+def headroom_settings() -> list[ClosedLoopSetting]:
+    """The default extra settings: covered_once where the per-step Expert covers 68.5 %
+    (5 robots, T = 5) and 77.3 % (10 robots, T = 3) of the targets (paper world, 64 episodes,
+    seed 777; DG 66.8 % and 74.7 %)."""
+    return [ClosedLoopSetting(5, 5, False, True), ClosedLoopSetting(10, 3, False, True)]
+
+
+def _count(key: str, value: Any, low: int) -> int:
+    """``value`` as an int ``>= low``, or an error naming ``key``, the value and the range."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise TypeError(f"{key}={value!r} must be an int >= {low}")
+    if value < low:
+        raise ValueError(f"{key}={value} is out of range; allowed: >= {low}")
+    return int(value)
+
+
+def _setting(i: int, entry: Any) -> ClosedLoopSetting:
+    """Entry ``i`` of ``evaluate.settings`` (a setting or a mapping), checked."""
+    key = f"evaluate.settings[{i}]"
+    if isinstance(entry, Mapping):
+        bad = sorted(str(k) for k in entry if k not in SETTING_KEYS)
+        if bad:
+            raise ValueError(f"{key} has unknown key(s) {bad}; allowed: {list(SETTING_KEYS)}")
+        entry = ClosedLoopSetting(**{str(k): v for k, v in entry.items()})
+    if not isinstance(entry, ClosedLoopSetting):
+        raise TypeError(
+            f"{key}={entry!r} must be a mapping with keys {list(SETTING_KEYS)}, e.g. "
+            "{n_robots: 5, steps: 5, moving: false, covered_once: true}"
+        )
+    _count(f"{key}.n_robots", entry.n_robots, 1)
+    _count(f"{key}.steps", entry.steps, 1)
+    for name in ("moving", "covered_once"):
+        if not isinstance(getattr(entry, name), bool):
+            raise TypeError(f"{key}.{name}={getattr(entry, name)!r} must be a bool (true / false)")
+    return entry
 
 
 @dataclass
@@ -44,10 +104,13 @@ class ClosedLoopConfig:
     kind: str = "closed_loop"
     planners: list[str] = field(default_factory=lambda: list(PLANNERS))
     episodes: int = 64  # seeded episodes per setting (the same for every planner)
-    n_robots: int = 20
+    # team sizes of the cross product n_robots x moving x covered_once x steps ([]: none)
+    n_robots: list[int] = field(default_factory=lambda: [20])
     steps: list[int] = field(default_factory=lambda: [10, 20])  # episode lengths T
     moving: list[bool] = field(default_factory=lambda: [False, True])
     covered_once: list[bool] = field(default_factory=lambda: [False, True])
+    # explicit settings after the cross product (default: the covered_once ones with headroom)
+    settings: list[ClosedLoopSetting] = field(default_factory=headroom_settings)
     seed: int = 777
     rl_checkpoint: str | None = None  # rl_planner.pt of python -m d2coplan.rl
     dmp_checkpoint: str | None = None  # moving settings: the imitation planner reads this DMP
@@ -60,6 +123,24 @@ class ClosedLoopConfig:
             raise ValueError(f"unknown planner(s) {bad}; allowed: {list(PLANNERS)}")
         if self.episodes < 2 or not self.steps or min(self.steps) < 1:
             raise ValueError("evaluate.episodes must be >= 2 and evaluate.steps >= 1")
+        if isinstance(self.n_robots, int) and not isinstance(self.n_robots, bool):
+            self.n_robots = [self.n_robots]  # a plain int (the former schema) is one team size
+        if isinstance(self.n_robots, str | Mapping) or not isinstance(self.n_robots, Iterable):
+            raise TypeError(f"evaluate.n_robots={self.n_robots!r} must be a list of ints >= 1")
+        self.n_robots = [
+            _count(f"evaluate.n_robots[{i}]", n, 1) for i, n in enumerate(self.n_robots)
+        ]
+        if isinstance(self.settings, str | Mapping) or not isinstance(self.settings, Iterable):
+            raise TypeError(
+                f"evaluate.settings={self.settings!r} must be a list of mappings with keys "
+                f"{list(SETTING_KEYS)}"
+            )
+        self.settings = [_setting(i, s) for i, s in enumerate(self.settings)]
+        if not self.n_robots and not self.settings:
+            raise ValueError(
+                "evaluate.n_robots=[] and evaluate.settings=[] leave no setting to run; allowed: "
+                "at least one team size or one explicit setting"
+            )
 
 
 ClosedLoopOptions = ClosedLoopConfig
@@ -73,6 +154,11 @@ def closed_loop_options(node: Any) -> ClosedLoopConfig:
     return ClosedLoopConfig(**dict(node or {}))
 
 
+def imitation_policy(model: Any, world: WorldConfig, covered_once: bool, dmp: Any = None) -> Any:
+    """The env policy of an imitation D2CoPlan (greedy, reads only ``("agents", ...)`` keys)."""
+    return GreedyPolicy(imitation_net(model, world, covered_once, dmp=dmp), covered_once)
+
+
 def _learned(cfg: Any, world: WorldConfig, opts: ClosedLoopConfig, cov: bool) -> dict[str, Any]:
 
     out: dict[str, Any] = {}
@@ -82,7 +168,7 @@ def _learned(cfg: Any, world: WorldConfig, opts: ClosedLoopConfig, cov: bool) ->
         model = load_imitation(resolve_path(path), world, trusted)
         use_dmp = world.moving and opts.dmp_checkpoint
         dmp = load_dmp(resolve_path(opts.dmp_checkpoint)) if use_dmp else None
-        out["imitation"] = GreedyPolicy(imitation_net(model, world, cov, dmp=dmp), cov)
+        out["imitation"] = imitation_policy(model, world, cov, dmp)
     if "rl" in opts.planners and opts.rl_checkpoint:
         net, _ = load_rl_planner(resolve_path(opts.rl_checkpoint))
         if net.dmp is None or world.moving:
@@ -103,22 +189,37 @@ def run(cfg: Any, output_dir: str | Path) -> dict[str, Any]:
     base = world_of(cfg.world)
     results: list[dict[str, Any]] = []
     curves: dict[str, dict[str, list[float]]] = {}
-    for moving in opts.moving:
-        world = dataclasses.replace(base, moving=bool(moving))
-        for cov in opts.covered_once:
-            pols = baseline_policies(world, cov, opts.planners, seed=opts.seed)
-            pols.update(_learned(cfg, world, opts, cov))
-            for t in opts.steps:
-                per = {
-                    k: episode_rewards(world, p, opts.n_robots, t, cov, opts.episodes, opts.seed)
-                    for k, p in pols.items()
-                }
-                best = "rl" if "rl" in per else ("imitation" if "imitation" in per else "dg")
-                res = compare(per, best, list(per), opts.reference, opts.n_boot)
-                setting = f"{'moving' if moving else 'static'}, T={t}, covered_once={cov}"
-                results.append({"setting": setting, "against": best, **res})
-                curves[setting] = {k: v.cumsum(1).mean(0).tolist() for k, v in per.items()}
-                print(f"{setting}: " + ", ".join(f"{k} {v:.0f}" for k, v in res["mean"].items()))
+    pct: dict[str, dict[str, list[float]]] = {}
+
+    def score(world: WorldConfig, pols: dict[str, Any], n: int, t: int, cov: bool) -> None:
+        per = {
+            k: episode_rewards(world, p, n, t, cov, opts.episodes, opts.seed)
+            for k, p in pols.items()
+        }
+        best = "rl" if "rl" in per else ("imitation" if "imitation" in per else "dg")
+        top = episode_targets(world, n, opts.episodes, opts.seed) if cov else None
+        res = compare(per, best, list(per), opts.reference, opts.n_boot, ceiling=top)
+        kind = "moving" if world.moving else "static"
+        setting = f"N={n}, {kind}, T={t}, covered_once={cov}"
+        where = {"n_robots": n, "steps": t, "moving": world.moving, "covered_once": cov}
+        results.append({"setting": setting, **where, "against": best, **res})
+        curves[setting] = {k: v.cumsum(1).mean(0).tolist() for k, v in per.items()}
+        pct[setting] = per_step_ratio(per, opts.reference)
+        print(f"{setting}: " + ", ".join(f"{k} {v:.0f}" for k, v in res["mean"].items()))
+
+    for n in opts.n_robots:  # the cross product; its policies are shared over T, as always
+        for moving in opts.moving:
+            world = dataclasses.replace(base, moving=bool(moving))
+            for cov in opts.covered_once:
+                pols = baseline_policies(world, cov, opts.planners, seed=opts.seed)
+                pols.update(_learned(cfg, world, opts, cov))
+                for t in opts.steps:
+                    score(world, pols, n, t, cov)
+    for s in opts.settings:  # explicit settings: fresh policies each
+        world = dataclasses.replace(base, moving=bool(s.moving))
+        pols = baseline_policies(world, s.covered_once, opts.planners, seed=opts.seed)
+        pols.update(_learned(cfg, world, opts, s.covered_once))
+        score(world, pols, s.n_robots, s.steps, s.covered_once)
     table = markdown_table(results, opts)
     files = {
         "markdown": output_dir / "closed_loop.md",
@@ -126,8 +227,12 @@ def run(cfg: Any, output_dir: str | Path) -> dict[str, Any]:
         "coverage_png": output_dir / "closed_loop_coverage.png",
     }
     atomic_write_text(table + "\n", files["markdown"])
-    atomic_write_text(json.dumps({"results": results, "curves": curves}, indent=2), files["json"])
-    coverage_figure(files["coverage_png"], curves)
+    dump = {"results": results, "curves": curves, "per_step_pct": pct}
+    atomic_write_text(json.dumps(dump, indent=2), files["json"])
+    if any(pct.values()):
+        coverage_figure(files["coverage_png"], pct, opts.reference)
+    else:  # no reference planner: cumulative coverage
+        coverage_figure(files["coverage_png"], curves)
     print(table, flush=True)
     return {"results": results, "files": {k: str(v) for k, v in files.items()}}
 
@@ -136,9 +241,10 @@ def markdown_table(results: list[dict[str, Any]], opts: ClosedLoopConfig) -> str
     """One row per setting: mean episode coverage per planner (% of Expert) and paired diffs."""
     names = [p for p in PLANNERS if any(p in r["mean"] for r in results)]
     lines = [
-        f"Closed loop: {opts.episodes} seeded episodes per setting, {opts.n_robots} robots, "
-        f"seed {opts.seed}. Coverage (% of {opts.reference}); diff = paired bootstrap 95 % "
-        f"interval of the best learned planner minus each, in points of {opts.reference}.",
+        f"Closed loop: {opts.episodes} seeded episodes per setting (N robots each), seed "
+        f"{opts.seed}. Coverage per episode (% of {opts.reference}; covered_once: also % of the "
+        f"episode's targets, the ceiling); diff = paired bootstrap 95 % interval of the best "
+        f"learned planner minus each, in points of {opts.reference}.",
         "",
         "| setting | " + " | ".join(names) + " | diffs |",
         "|---|" + "---|" * len(names) + "---|",
@@ -148,7 +254,13 @@ def markdown_table(results: list[dict[str, Any]], opts: ClosedLoopConfig) -> str
         for n in names:
             m = r["mean"].get(n)
             pct = r.get("ratio", {}).get(n)
-            cells.append("–" if m is None else f"{m:.0f} ({pct:.1f} %)" if pct else f"{m:.0f}")
+            top = r.get("ceiling", {}).get("ratio", {}).get(n)
+            if m is None:
+                cells.append("–")
+                continue
+            parts = [f"{pct:.1f} %"] if pct else []
+            parts += [] if top is None else [f"{top:.1f} % of targets"]
+            cells.append(f"{m:.0f} ({'; '.join(parts)})" if parts else f"{m:.0f}")
         diffs = "; ".join(
             f"{r['against']}−{o}: {d['mean']:+.2f} [{d['low']:+.2f}, {d['high']:+.2f}]"
             for o, d in r.get("diff", {}).items()
@@ -157,9 +269,14 @@ def markdown_table(results: list[dict[str, Any]], opts: ClosedLoopConfig) -> str
     return "\n".join(lines)
 
 
-def coverage_figure(path: Path, curves: dict[str, dict[str, list[float]]]) -> Path:
-    """Mean cumulative coverage over time, one panel per setting; PNG."""
+def coverage_figure(
+    path: Path, curves: dict[str, dict[str, list[float]]], reference: str | None = None
+) -> Path:
+    """Mean coverage over time, one panel per setting; PNG. With ``reference`` the curves are
+    per-step coverage in % of it (:func:`~d2coplan.evaluation.per_step_ratio`), else cumulative
+    coverage."""
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
 
     n = len(curves)
     cols = min(4, max(1, n))
@@ -173,8 +290,10 @@ def coverage_figure(path: Path, curves: dict[str, dict[str, list[float]]]) -> Pa
             ax.plot(range(1, len(c) + 1), c, color=colors.get(name), label=name, lw=1.3)
         ax.set_title(setting, fontsize=8)
         ax.set_xlabel("step")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(alpha=0.4)
-    axes.flat[0].set_ylabel("cumulative coverage")
+    label = "cumulative coverage" if reference is None else f"coverage per step, % of {reference}"
+    axes.flat[0].set_ylabel(label)
     axes.flat[0].legend(fontsize=7)
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
