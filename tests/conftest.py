@@ -21,6 +21,8 @@ TINY_TRAIN = [
     "train.progress=false",
     "planner/encoder=crop",
     "planner.gnn.features=[16,8]",
+    "train.closed_loop_episodes=4",  # the closed-loop line after training: 4 episodes of 3 steps
+    "train.closed_loop_steps=3",
 ]
 
 

@@ -222,3 +222,72 @@ def test_bad_planner_name_errors_listing_the_planners(hydra_conf, tmp_path):
     run = load(compose("config", overrides=["planner=expert", *TINY[:2]]))
     with pytest.raises(ValueError, match="needs planner=d2coplan"):
         check_planner(run, learned=True)
+
+
+def test_train_prints_and_stores_a_closed_loop_line(tmp_path, one_thread):
+    """The line in metrics.json equals the closed-loop experiment on the same seeded episodes,
+    and everything else the run writes is what a run without the line writes."""
+    from omegaconf import OmegaConf
+
+    from d2coplan.experiments.closed_loop import TRAIN_SEED, run
+
+    common = [*TINY, f"data.cache_dir={tmp_path / 'cache'}"]
+    off = _cmd("d2coplan.train", *common, "train.closed_loop_episodes=0",
+               f"hydra.run.dir={tmp_path / 'off'}", cwd=tmp_path)  # fmt: skip
+    on = _cmd("d2coplan.train", *common, "train.closed_loop_episodes=5",
+              "train.closed_loop_steps=4", f"hydra.run.dir={tmp_path / 'on'}", cwd=tmp_path)  # fmt: skip
+    assert off.returncode == 0 and on.returncode == 0, (off.stderr[-2000:], on.stderr[-2000:])
+    m_off = json.loads((tmp_path / "off" / "metrics.json").read_text())
+    m = json.loads((tmp_path / "on" / "metrics.json").read_text())
+    line = m["closed_loop"]
+    assert "closed_loop" not in m_off and "closed loop" not in off.stdout
+    assert set(line) >= {"episodes", "steps", "n_robots", "d2coplan", "dg", "expert",
+                         "d2coplan_minus_dg"}  # fmt: skip
+    assert (line["episodes"], line["steps"], line["n_robots"]) == (5, 4, 6)
+    assert set(line["d2coplan_minus_dg"]) >= {"mean", "low", "high"}
+    assert "closed loop (5 episodes, static, T = 4, 6 robots)" in on.stdout
+    # the one-step numbers (and all else but times and paths) bit for bit
+    volatile = {"wall_time_s", "data_time_s", "train_time_s", "checkpoint", "dataset_cache_hit"}
+    same = {k: v for k, v in m.items() if k not in volatile | {"closed_loop"}}
+    assert same == {k: v for k, v in m_off.items() if k not in volatile}
+    # an independent recomputation: the closed-loop experiment on the run's planner.pt
+    cfg = OmegaConf.create(
+        {
+            "world": WORLD.to_dict(),
+            "planner": {"checkpoint": m["checkpoint"]},
+            "evaluate": {
+                "planners": ["dg", "expert", "imitation"],
+                "episodes": 5,
+                "n_robots": [6],
+                "steps": [4],
+                "moving": [False],
+                "covered_once": [False],
+                "settings": [],
+                "seed": TRAIN_SEED,
+            },
+        }
+    )
+    res = run(cfg, tmp_path / "bench")["results"][0]
+    assert line["d2coplan"] == res["ratio"]["imitation"] and line["dg"] == res["ratio"]["dg"]
+    assert line["expert"] == pytest.approx(100.0)
+    diff = res["diff"]["dg"]
+    assert line["d2coplan_minus_dg"] == {k: diff[k] for k in ("mean", "low", "high", "n")}
+    assert line["coverage"]["d2coplan"] == res["mean"]["imitation"]
+
+
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [
+        ({"closed_loop_episodes": 1}, r"train\.closed_loop_episodes=1 is out of range; allowed: 0"),
+        (
+            {"closed_loop_episodes": -2},
+            r"train\.closed_loop_episodes=-2 is out of range; allowed: >= 0",
+        ),
+        ({"closed_loop_steps": 0}, r"train\.closed_loop_steps=0 is out of range; allowed: >= 1"),
+    ],
+)
+def test_closed_loop_line_options_are_checked(kw, match):
+    from d2coplan.training import TrainConfig
+
+    with pytest.raises(ValueError, match=match):
+        TrainConfig(**kw)

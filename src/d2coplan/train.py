@@ -4,6 +4,10 @@ Composes the config, hands the typed objects to :mod:`d2coplan.pipeline` and ret
 validation loss (what ``--multirun hydra/sweeper=optuna_val`` minimises). Everything is written
 under Hydra's run dir: ``metrics.json``, ``planner.pt``, ``best.pt``/``last.pt`` and ``logs/``.
 With ``mapper`` other than ``oracle`` the run trains the map predictor under ``regime``.
+After an oracle run on static targets it prints (and ``metrics.json`` holds, as ``closed_loop``)
+a closed-loop line beside the one-step table: ``train.closed_loop_episodes`` seeded episodes of
+``train.closed_loop_steps`` steps, D2CoPlan vs DG in % of the per-step Expert, with the paired
+interval (:func:`d2coplan.experiments.closed_loop.train_line`; ``0`` episodes: off).
 ``torchrun --nproc_per_node=K -m d2coplan.train ...`` trains with K data-parallel ranks
 (:mod:`d2coplan.distributed`); rank 0 alone prints and writes.
 """
@@ -20,6 +24,7 @@ from omegaconf import DictConfig
 from . import distributed
 from .configs import config_dir, register_configs
 from .evaluation import format_table
+from .experiments.closed_loop import train_line
 from .hydra_config import (
     check_checkpoint,
     check_planner,
@@ -29,7 +34,7 @@ from .hydra_config import (
     restore_first_config,
 )
 from .nn import flush_denormals, keep_freed_memory
-from .pipeline import METRICS_FILE, run_regime, train_planner, world_of
+from .pipeline import METRICS_FILE, run_regime, train_planner, world_of, write_metrics
 
 register_configs()
 
@@ -58,6 +63,19 @@ def main(cfg: DictConfig) -> float:
             restore_first_config(out, first)  # the refused run leaves the original config
         raise
     if distributed.env_rank() == 0:
+        if run.mapper.name == "oracle" and run.train.closed_loop_episodes:
+            world = world_of(run.world)
+            if world.moving:
+                print("closed loop: skipped (moving targets; see experiment=closed_loop)")
+            else:  # after training and scoring: leaves the global RNG as it was
+                metrics["closed_loop"] = train_line(
+                    metrics["checkpoint"],
+                    world,
+                    int(run.data.n_robots),
+                    int(run.train.closed_loop_episodes),
+                    int(run.train.closed_loop_steps),
+                )
+                write_metrics(metrics, out)
         print(format_table(metrics), flush=True)
         print(f"metrics: {out / METRICS_FILE}", flush=True)
     if metrics.get("val_loss") is None:

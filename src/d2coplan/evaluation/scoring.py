@@ -129,6 +129,17 @@ INTERVALS = (
 )
 
 
+def closed_loop_rows(line: dict[str, Any]) -> list[str]:
+    """The table rows of a run's closed-loop line (``metrics["closed_loop"]``)."""
+    where = f"{line['episodes']} episodes, static, T = {line['steps']}, {line['n_robots']} robots"
+    return [
+        f"| closed loop ({where}): D2CoPlan / DG, % of per-step Expert | "
+        f"{line['d2coplan']:.2f} / {line['dg']:.2f} |",
+        f"| closed loop: D2CoPlan - DG (points of per-step Expert), 95 % CI | "
+        f"{format_interval(line['d2coplan_minus_dg'], 2)} |",
+    ]
+
+
 def format_table(metrics: dict[str, Any]) -> str:
     """Markdown table of the headline numbers of a run (with paired intervals where present)."""
     lines = ["| metric | value |", "|---|---|"]
@@ -138,6 +149,8 @@ def format_table(metrics: dict[str, Any]) -> str:
     for key, label in INTERVALS:
         if isinstance(metrics.get(key), dict):
             lines.append(f"| {label} | {format_interval(metrics[key])} |")
+    if isinstance(metrics.get("closed_loop"), dict):
+        lines += closed_loop_rows(metrics["closed_loop"])
     scale = metrics.get("scale")
     if isinstance(scale, dict):
         desc = ", ".join(f"{k}={v}" for k, v in scale.items())

@@ -14,6 +14,9 @@ coverage. With ``covered_once`` the episode's target count bounds every planner'
 table also gives each planner's coverage in % of it. Writes ``closed_loop.md``,
 ``closed_loop.json`` and ``closed_loop_coverage.png`` (per-step coverage in % of the reference).
 
+:func:`train_line` is the closed-loop line of ``python -m d2coplan.train``: the trained planner
+(the policy this benchmark uses for ``imitation``) against DG on fixed seeded static episodes.
+
 With ``covered_once`` the Expert plans on ``("privileged", "uncovered_targets")``; DG, Random and
 both D2CoPlans read only ``("agents", ...)`` keys (their windows drop what the team covered; the
 RL actor also sees the covered window). On moving targets the imitation planner reads the current
@@ -26,10 +29,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import torch
 
 from ..evaluation import (
     baseline_policies,
@@ -39,6 +45,7 @@ from ..evaluation import (
     per_step_ratio,
 )
 from ..io import atomic_write_text
+from ..nn import read_checkpoint
 from ..paths import resolve_path
 from ..pipeline import world_of
 from ..regimes.run import load_dmp
@@ -48,6 +55,8 @@ from ..world import WorldConfig
 
 PLANNERS = ("random", "dg", "expert", "imitation", "rl")
 SETTING_KEYS = ("n_robots", "steps", "moving", "covered_once")
+TRAIN_SEED = 777
+"""Seed of :func:`train_line`'s episodes (the benchmark's default ``evaluate.seed``)."""
 
 
 @dataclass
@@ -235,6 +244,75 @@ def run(cfg: Any, output_dir: str | Path) -> dict[str, Any]:
         coverage_figure(files["coverage_png"], curves)
     print(table, flush=True)
     return {"results": results, "files": {k: str(v) for k, v in files.items()}}
+
+
+def _spec_modules(spec: Any) -> list[str]:
+    """Modules of every ``_target_`` in a checkpoint's spec: :func:`train_line` reads the
+    checkpoint its own run has just written from the user's config, whose modules it trusted."""
+    out: set[str] = set()
+    stack = [spec]
+    while stack:
+        x = stack.pop()
+        if isinstance(x, Mapping):
+            target = x.get("_target_")
+            if isinstance(target, str) and "." in target:
+                out.add(target.rpartition(".")[0])
+            stack.extend(x.values())
+        elif isinstance(x, list | tuple):
+            stack.extend(x)
+    return sorted(out)
+
+
+def train_line(
+    checkpoint: str | Path,
+    world: WorldConfig,
+    n_robots: int,
+    episodes: int = 32,
+    steps: int = 20,
+    seed: int = TRAIN_SEED,
+    n_boot: int = 2000,
+) -> dict[str, Any]:
+    """The closed-loop line of ``python -m d2coplan.train``: D2CoPlan vs DG in closed loop.
+
+    ``episodes`` seeded static episodes of ``steps`` steps with ``n_robots`` robots (without
+    ``covered_once``); the trained planner ``checkpoint`` drives them through the policy this
+    benchmark uses for ``imitation`` (:func:`imitation_policy`), DG and the per-step Expert the
+    same episodes. Returns ``{episodes, steps, n_robots, seed, d2coplan, dg, expert}`` (% of the
+    per-step Expert's coverage), ``coverage`` (targets per episode), ``d2coplan_minus_dg``
+    (``{mean, low, high, n}``, paired bootstrap over episodes, in points of the Expert) and
+    ``time_s``. The global RNG is left as it was (own generators, forked RNG).
+
+    It runs on one intra-op thread (restored afterwards): its ops are small, and on a shared
+    2-core CPU (load 7) two threads took 50-70 s where one took 6 s at the default scale.
+    """
+    t0 = time.perf_counter()
+    world = dataclasses.replace(world, moving=False)
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        with torch.random.fork_rng(devices=[]):
+            spec = read_checkpoint(checkpoint, "planner")["spec"]
+            model = load_imitation(checkpoint, world, _spec_modules(spec))
+            pols = baseline_policies(world, False, ["dg", "expert"], seed=seed)
+            pols["d2coplan"] = imitation_policy(model, world, False)
+            per = {
+                k: episode_rewards(world, p, n_robots, steps, False, episodes, seed)
+                for k, p in pols.items()
+            }
+            res = compare(per, "d2coplan", ["dg"], "expert", n_boot)
+    finally:
+        torch.set_num_threads(threads)
+    diff = res["diff"]["dg"]
+    return {
+        "episodes": int(episodes),
+        "steps": int(steps),
+        "n_robots": int(n_robots),
+        "seed": int(seed),
+        **{k: res["ratio"][k] for k in ("d2coplan", "dg", "expert")},
+        "coverage": res["mean"],
+        "d2coplan_minus_dg": {k: diff[k] for k in ("mean", "low", "high", "n")},
+        "time_s": time.perf_counter() - t0,
+    }
 
 
 def markdown_table(results: list[dict[str, Any]], opts: ClosedLoopConfig) -> str:

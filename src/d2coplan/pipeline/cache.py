@@ -46,7 +46,10 @@ CACHE_VERSION = 1
 
 MANIFEST = "manifest.json"
 # train keys that change what is printed or logged, never the weights
-TRAIN_KEYS_IGNORED = ("resume", "logger", "progress", "eval_trials", "eval_batch_size", "threads")
+TRAIN_KEYS_IGNORED = (
+    *("resume", "logger", "progress", "eval_trials", "eval_batch_size", "threads"),
+    *("closed_loop_episodes", "closed_loop_steps"),  # python -m d2coplan.train's closed-loop line
+)
 # files of a training run that the cache does not need (optimizer state, duplicate weights)
 _DROPPED = (LAST_FILE, BEST_FILE)
 

@@ -54,6 +54,8 @@ class TrainConfig:
     val_scenes: int | None = None  # use only the first k validation scenes (None: all)
     loss: str = "cross_entropy"  # static planner: cross_entropy (paper) | regret (LOSSES)
     ce_weight: float = 0.2  # loss=regret: weight of the cross-entropy beside the expected regret
+    closed_loop_episodes: int = 32  # python -m d2coplan.train's closed-loop line: episodes (0: off)
+    closed_loop_steps: int = 20  # its episode length T (static, data.n_robots robots, vs DG)
 
     def __post_init__(self) -> None:
         _count("epochs", self.epochs, 0)
@@ -72,6 +74,13 @@ class TrainConfig:
         _count("val_scenes", self.val_scenes, 1, optional=True)
         if self.loss not in LOSSES:
             raise ValueError(f"train.loss={self.loss!r} is unknown; allowed: {list(LOSSES)}")
+        _count("closed_loop_episodes", self.closed_loop_episodes, 0)
+        if self.closed_loop_episodes == 1:  # a paired interval needs two episodes
+            raise ValueError(
+                "train.closed_loop_episodes=1 is out of range; allowed: 0 (no closed-loop line) "
+                "or >= 2"
+            )
+        _count("closed_loop_steps", self.closed_loop_steps, 1)
         w = _real("ce_weight", self.ce_weight, 0.0, strict=False)
         if w > 1:
             raise ValueError(f"train.ce_weight={self.ce_weight} is out of range; allowed: [0, 1]")

@@ -16,3 +16,5 @@ eval_batch_size: 256  # scenes per planner call while scoring coverage
 threads: null  # torch intra-op threads (null = torch's default)
 loss: cross_entropy  # the paper: cross-entropy against the Expert's actions (| regret)
 ce_weight: 0.2  # loss=regret only: weight of the cross-entropy beside the expected regret
+closed_loop_episodes: 32  # closed-loop line after training: seeded static episodes, D2CoPlan vs DG in % of the per-step Expert (0 = off)
+closed_loop_steps: 20  # its episode length T (data.n_robots robots, seed 777)
