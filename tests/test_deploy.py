@@ -19,8 +19,9 @@ from d2coplan.deploy import (
     run_team,
     team_dg,
 )
-from d2coplan.export import main as export_main
-from d2coplan.export import parse_args
+from d2coplan.deploy.programs import ExportError
+from d2coplan.export import export, typed
+from d2coplan.hydra_config import compose
 from d2coplan.nn import D2CoPlan, save_checkpoint
 from d2coplan.planners import DecentralizedGreedy
 from d2coplan.planners.learned import LearnedPlanner
@@ -195,29 +196,93 @@ def test_paper_default_architecture_both_formats(tmp_path: Path, k: int) -> None
     assert manifest["message_bytes_per_decision"] == 4 * k * (258 + 128)
 
 
+def package_env() -> dict[str, str]:
+    """The environment of a subprocess that imports this d2coplan (the tested source tree)."""
+    import os
+
+    import d2coplan
+
+    src = str(Path(d2coplan.__file__).resolve().parents[1])
+    return {**os.environ, "PYTHONPATH": os.pathsep.join([src, os.environ.get("PYTHONPATH", "")])}
+
+
+def _export(overrides: list[str]) -> Path:
+    return export(typed(compose(overrides, config_name="export")))
+
+
 def test_export_cli(tmp_path: Path) -> None:
     model = untrained(4, **TINY_KW, k_hops=1)
-    ck = save_checkpoint(tmp_path / "planner.pt", model, {"world_config": TINY.to_dict()})
-    manifest = export_main([f"planner.checkpoint={ck}", "formats=torch", "max_neighbours=6"])
+    ck = save_checkpoint(tmp_path / "planner.pt", model, {"world": TINY.to_dict()})
+    manifest = _export([f"planner.checkpoint={ck}", "formats=[torch]", "max_neighbours=6"])
     assert manifest == tmp_path / "robot_programs" / "manifest.json"
     meta = json.loads(manifest.read_text())
-    assert meta["max_neighbours"] == 6 and meta["extra"]["world_config"] == TINY.to_dict()
+    assert meta["max_neighbours"] == 6 and meta["extra"]["world"] == TINY.to_dict()
+    assert len(meta["extra"]["checkpoint_sha256"]) == 64
     assert [s["name"] for s in meta["stages"]] == ["encode", "hop1", "hop2"]
     planner = LearnedPlanner.from_checkpoint(ck)
     s = sample_scenes(TINY, 4, 6, torch.Generator().manual_seed(9))
-    acts, _ = run_scenes(RobotPrograms(manifest.parent, "torch"), TINY, s)
+    acts, _ = run_scenes(RobotPrograms(manifest, "torch", checkpoint=ck), TINY, s)
     assert torch.equal(acts, planner(s))
+    other = save_checkpoint(tmp_path / "other.pt", untrained(5, **TINY_KW), {})
+    with pytest.raises(ValueError, match="not the checkpoint"):
+        RobotPrograms(manifest.parent, "torch", checkpoint=other)
 
 
 def test_export_cli_rejects_bad_arguments(tmp_path: Path) -> None:
-    with pytest.raises(ValueError, match="required"):
-        parse_args([])
-    with pytest.raises(ValueError, match="unknown key"):
-        parse_args(["planner.checkpoint=a.pt", "outdir=x"])
-    with pytest.raises(ValueError, match="key=value"):
-        parse_args(["planner.checkpoint"])
+    ck = save_checkpoint(tmp_path / "planner.pt", untrained(4, **TINY_KW), {})
+    with pytest.raises(
+        ValueError, match=r"max_neighbours=100000000 is out of range; allowed: 1\.\.4096"
+    ):
+        _export([f"planner.checkpoint={ck}", "max_neighbours=100000000"])
+    with pytest.raises(ValueError, match="max_neighbours=0 is out of range"):
+        _export([f"planner.checkpoint={ck}", "max_neighbours=0"])
+    (tmp_path / "a_file").write_text("x")
+    with pytest.raises(ValueError, match="out=.*a_file is a file; allowed: a folder"):
+        _export([f"planner.checkpoint={ck}", f"out={tmp_path / 'a_file'}"])
+    with pytest.raises(ValueError, match="formats"):
+        _export([f"planner.checkpoint={ck}", "formats=[tflite]"])
+    with pytest.raises(FileNotFoundError, match="planner.checkpoint"):
+        _export([f"planner.checkpoint={tmp_path / 'missing.pt'}"])
     with pytest.raises(ValueError, match="formats"):
         export_planner(untrained(0, **TINY_KW), tmp_path, formats=["tflite"])
+
+
+@pytest.mark.parametrize(
+    ("override", "needle"),
+    [
+        ("max_neighbours=100000000", "max_neighbours=100000000 is out of range; allowed: 1..4096"),
+        ("out=FILE", "is a file; allowed: a folder"),
+        ("layer=GraphConv", "cannot be exported per robot"),
+    ],
+)
+def test_export_command_fails_in_one_line(tmp_path: Path, override: str, needle: str) -> None:
+    """The real command: a refused value or part is one line on stderr, no traceback, status 2."""
+    import subprocess
+    import sys
+
+    kw = (
+        {**TINY_KW, "layer": "torch_geometric.nn.GraphConv"}
+        if override.startswith("layer")
+        else TINY_KW
+    )
+    ck = save_checkpoint(tmp_path / "planner.pt", untrained(4, **kw), {})
+    (tmp_path / "FILE").write_text("x")
+    args = [f"planner.checkpoint={ck}", "formats=[torch]"]
+    if not override.startswith("layer"):
+        args.append(override.replace("FILE", str(tmp_path / "FILE")))
+    out = subprocess.run(
+        [sys.executable, "-m", "d2coplan.export", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+        env=package_env(),
+    )
+    assert out.returncode == 2, out.stderr[-2000:]
+    lines = [line for line in out.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and needle in lines[0], out.stderr[-2000:]
+    assert "Traceback" not in out.stderr
+    assert not (tmp_path / "export.log").exists()
 
 
 def test_tampered_program_is_refused(tmp_path: Path) -> None:
@@ -233,9 +298,9 @@ def test_tampered_program_is_refused(tmp_path: Path) -> None:
         RobotPrograms(tmp_path, "torch")
 
 
-def test_non_graph_filter_layers_are_refused() -> None:
-    model = D2CoPlan(**TINY_KW, layer="torch_geometric.nn.GCNConv")
-    with pytest.raises(TypeError, match="graph-filter"):
+def test_unknown_layers_are_refused_in_one_line() -> None:
+    model = D2CoPlan(**TINY_KW, layer="torch_geometric.nn.GraphConv")
+    with pytest.raises(ExportError, match=r"layer 0 \(GraphConv\) cannot be exported per robot"):
         robot_stages(model)
 
 

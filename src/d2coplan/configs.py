@@ -100,6 +100,7 @@ class Config:
 
 def schemas() -> dict[tuple[str | None, str], type]:
     """Every ``(group, schema name) -> dataclass`` stored in the ConfigStore."""
+    from .deploy.config import ExportConfig
     from .experiments import EXPERIMENTS
     from .experiments.report import ScaleOptions
     from .mappers import MAPPERS
@@ -113,6 +114,7 @@ def schemas() -> dict[tuple[str | None, str], type]:
         ("train", "train_schema"): TrainConfig,
         ("report", "report_schema"): ScaleOptions,
         (None, "rl_schema"): RLConfig,
+        (None, "export_schema"): ExportConfig,
     }
     out.update({("planner", f"{k}_schema"): v for k, v in PLANNER_SCHEMAS.items()})
     out.update({("planner/encoder", f"{k}_schema"): v for k, v in ENCODER_CONFIGS.items()})

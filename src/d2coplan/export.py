@@ -1,74 +1,86 @@
 """Write a trained planner as the programs one robot runs each decision (ONNX and ``torch.export``).
 
-Usage::
+A Hydra app on its own primary config ``conf/export.yaml`` (typed by
+:class:`~d2coplan.deploy.config.ExportConfig`)::
 
     python -m d2coplan.export planner.checkpoint=PATH [out=DIR] [max_neighbours=32]
-        [formats=torch,onnx]
+        [formats=[torch,onnx]]
 
-``out`` defaults to ``robot_programs/`` beside the checkpoint. See :mod:`d2coplan.deploy.programs`
-for what each program reads and writes, and ``<out>/manifest.json`` for the exported shapes.
+``out`` defaults to ``robot_programs/`` beside the checkpoint. Every value is checked before any
+work, and a failure (a value out of range, a part that cannot be exported) is one line on stderr
+and exit status 2. See :mod:`d2coplan.deploy.programs` for what each program reads and writes, and
+``<out>/manifest.json`` for the exported shapes.
 """
 
 from __future__ import annotations
 
 import hashlib
 import sys
-from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
-from .deploy.programs import MAX_NEIGHBOURS
-from .deploy.writer import FORMATS, export_planner
-from .nn.checkpoint import load_model
+import hydra
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
-KEYS = ("planner.checkpoint", "out", "max_neighbours", "formats")
-USAGE = (
-    "usage: python -m d2coplan.export planner.checkpoint=PATH [out=DIR] "
-    f"[max_neighbours={MAX_NEIGHBOURS}] [formats={','.join(FORMATS)}]"
-)
+from .configs import config_dir, register_configs
+from .deploy.config import ExportConfig
+
+register_configs()
+
+#: what export refuses with one line (anything else is a bug and keeps its traceback)
+EXPECTED = (ValueError, TypeError, FileNotFoundError, ImportError, NotADirectoryError)
 
 
-def parse_args(argv: Sequence[str]) -> dict[str, Any]:
-    """``key=value`` arguments to ``{"checkpoint", "out", "max_neighbours", "formats"}``."""
-    got: dict[str, str] = {}
-    for arg in argv:
-        key, sep, value = arg.partition("=")
-        if not sep:
-            raise ValueError(f"argument {arg!r} is not key=value\n{USAGE}")
-        if key not in KEYS:
-            raise ValueError(f"unknown key {key!r}; allowed: {list(KEYS)}\n{USAGE}")
-        got[key] = value
-    if not got.get("planner.checkpoint"):
-        raise ValueError(f"planner.checkpoint=PATH is required\n{USAGE}")
-    checkpoint = Path(got["planner.checkpoint"])
+def typed(cfg: DictConfig) -> ExportConfig:
+    """The typed export config of a composed ``cfg`` (ranges checked by the dataclass)."""
     try:
-        max_nb = int(got.get("max_neighbours", MAX_NEIGHBOURS))
-    except ValueError:
-        raise ValueError(f"max_neighbours={got['max_neighbours']!r} is not an integer") from None
-    formats = [f for f in got.get("formats", ",".join(FORMATS)).split(",") if f]
-    out = Path(got["out"]) if got.get("out") else checkpoint.parent / "robot_programs"
-    return {"checkpoint": checkpoint, "out": out, "max_neighbours": max_nb, "formats": formats}
+        run = OmegaConf.to_object(cfg)
+    except OmegaConfBaseException as err:
+        raise ValueError(f"invalid export config: {err}") from None
+    if not isinstance(run, ExportConfig):
+        raise TypeError(f"expected the export config (conf/export.yaml), got {type(run).__name__}")
+    return run
 
 
-def main(argv: Sequence[str] | None = None) -> Path:
-    """Export the checkpoint's planner; returns the manifest's path."""
-    args = parse_args(sys.argv[1:] if argv is None else argv)
-    model, extra = load_model(args["checkpoint"])
-    digest = hashlib.sha256(args["checkpoint"].read_bytes()).hexdigest()
-    meta = {"checkpoint": str(args["checkpoint"]), "checkpoint_sha256": digest}
-    if "world_config" in extra:
-        meta["world_config"] = extra["world_config"]
-    path = export_planner(model, args["out"], args["max_neighbours"], args["formats"], meta)
-    print(f"wrote {path}")
-    return path
+def export(run: ExportConfig) -> Path:
+    """Export the checkpoint of ``run``; returns the manifest's path."""
+    from .deploy.writer import export_planner
+    from .nn.checkpoint import load_model
+    from .paths import resolve_path
+
+    ckpt = resolve_path(run.planner.checkpoint)
+    assert ckpt is not None
+    if ckpt.is_dir():
+        ckpt = ckpt / "planner.pt"
+    if not ckpt.is_file():
+        raise FileNotFoundError(f"planner.checkpoint={run.planner.checkpoint} does not exist")
+    out = resolve_path(run.out) if run.out else ckpt.parent / "robot_programs"
+    assert out is not None
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"out={run.out} is a file; allowed: a folder (new or existing)")
+    model, extra = load_model(ckpt, trusted_modules=run.planner.trusted_modules)
+    meta = {
+        "checkpoint": str(ckpt),
+        "checkpoint_sha256": hashlib.sha256(ckpt.read_bytes()).hexdigest(),
+    }
+    if "world" in extra:
+        meta["world"] = extra["world"]
+    elif "world_config" in extra:  # written by older code
+        meta["world"] = extra["world_config"]
+    return export_planner(model, out, run.max_neighbours, run.formats, meta)
+
+
+@hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="export")
+def main(cfg: DictConfig) -> str:
+    """Hydra entry point; returns the manifest's path."""
+    try:
+        path = export(typed(cfg))
+    except EXPECTED as err:
+        print(f"export failed: {err}", file=sys.stderr, flush=True)
+        sys.exit(2)
+    print(f"wrote {path}", flush=True)
+    return str(path)
 
 
 if __name__ == "__main__":
-    if any(a in ("-h", "--help") for a in sys.argv[1:]):
-        print(USAGE)
-        sys.exit(0)
-    try:
-        main()
-    except ValueError as err:
-        print(err, file=sys.stderr)
-        sys.exit(2)
+    main()

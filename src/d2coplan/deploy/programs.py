@@ -1,32 +1,36 @@
 """A trained D2CoPlan cut into the programs one robot runs each decision.
 
-The batched network computes, for every graph-filter layer, ``y = sum_k S^k x H_k + b`` over the
-whole team. Robot ``i`` only needs its own row of that: ``(S m)_i = sum_j S_ij m_j`` over its
-neighbours ``j``, so each multiplication by ``S`` is one message round in which every robot sends
-one vector and sums its neighbours' vectors with the weights of its row of ``S``. A layer with
-``K`` taps costs ``K`` rounds, the network ``sum_l K_l`` rounds.
+Every graph layer of the batched network computes robot ``i``'s output from its own features and
+what it can learn from its 1-hop neighbours ``j``; each exchange of that information is one message
+round. The programs are *stages* split at the rounds:
 
-Each layer is split the way :class:`~d2coplan.nn.GraphFilter` computes it, so that the robot does the
-same arithmetic as the batched forward:
-
-* ``F_out <= F_in`` (Horner): ``z_k = x H_k`` locally, then ``m = z_K`` and ``K`` rounds of
-  ``m <- z_k + S m``; messages have ``F_out`` floats and the robot keeps ``z`` as its state;
-* ``F_out > F_in`` (taps): ``K`` rounds of ``t_k = S t_{k-1}`` with ``t_0 = x``, then
-  ``[t_0 .. t_K] H``; messages have ``F_in`` floats and the robot keeps the taps as its state.
-
-The programs are *stages* split at the message rounds:
-
-* stage 0, ``encode(window [1, C, W, W], pos [1, 2]) -> (state [1, S_0], message [1, M_0])``;
+* stage 0, ``encode(window [1, C, W, W], pos [1, 2] [, s_row [D], mask [D]]) -> (state [1, S_0],
+  message [1, M_0])``;
 * stage r >= 1, ``hop(state [1, S_{r-1}], messages [D, M_{r-1}], s_row [D], mask [D])
-  -> (state [1, S_r], message [1, M_r])``, and the last stage returns
-  ``(logits [1, A], action [1])`` instead.
+  -> (state [1, S_r], message [1, M_r])``, and the last stage returns ``(logits [1, A], action [1])``.
 
 ``messages`` holds the neighbours' messages of the previous round padded to a fixed
-``D = max_neighbours`` rows, ``s_row`` the robot's row of the graph shift operator at those
-neighbours (``S_ij``; the spectral normalisation's ``lambda_max`` is a team quantity the robot is
-given, as in the batched planner) and ``mask`` which rows are real. Padded rows are ignored whatever
-they hold. The library's shift operators have no self-loops (``S_ii = 0``), so a robot never adds its
-own message; a robot without neighbours keeps its ``k = 0`` tap, as in the batched planner.
+``D = max_neighbours`` rows (the same neighbour order in every round), ``s_row`` the robot's row of
+the graph shift operator at those neighbours (``S_ij``; the spectral normalisation's ``lambda_max``
+is a team quantity the robot is given, as in the batched planner) and ``mask`` which rows are real.
+Padded rows are ignored whatever they hold. The state is the robot's own memory between rounds
+(never sent): the layer's local part, then its cell and its window when a layer needs edge features.
+
+What each layer sends (what the receiver needs, nothing more):
+
+* :class:`~d2coplan.nn.GraphFilter` (K taps), split the way it computes: ``F_out <= F_in`` (Horner:
+  ``z_k = x H_k`` locally, ``K`` rounds of ``m <- z_k + S m``, messages of ``F_out`` floats) or
+  ``F_out > F_in`` (``K`` rounds of ``t_k = S t_{k-1}``, messages of ``F_in`` floats); ``TAGConv``
+  (``normalize=False``) like the second;
+* :class:`~d2coplan.nn.OffsetConv`: ``B x_j`` and the sender's cell (the receiver computes the edge
+  features, the pair overlaps of :class:`~d2coplan.nn.PairOverlaps`, from its own window and that
+  cell); :class:`~d2coplan.nn.GreedyConv` also the sender's action guess ``softmax(W_p x_j)``;
+* ``GCNConv``: ``x_j W`` and ``deg_j^{-1/2}`` (the sender's degree, from its own row of S);
+* ``GATConv``: ``x_j W`` and the sender's attention term ``a_src . x_j W``;
+* ``SAGEConv``: ``x_j``.
+
+The library's shift operators have no self-loops (``S_ii = 0``), so a robot never receives its own
+message; a robot without neighbours computes what the batched planner gives an isolated robot.
 """
 
 from __future__ import annotations
@@ -36,13 +40,24 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 from torch import nn
+from torch_geometric.nn import GATConv, GCNConv, SAGEConv, TAGConv
 
+from ..nn.counts import CountEncoder, PairOverlaps, integral_image
 from ..nn.encoder import CropMapEncoder, FullMapEncoder, MapEncoder, window_maps
 from ..nn.graph_filter import GraphFilter
+from ..nn.greedy_conv import GreedyConv
 from ..nn.model import D2CoPlan
+from ..nn.offset_conv import OffsetConv
+from .config import MAX_NEIGHBOURS
 
-#: Default padded neighbour count ``D`` (the paper world at N = 50 has at most ~15 neighbours).
-MAX_NEIGHBOURS = 32
+__all__ = ["MAX_NEIGHBOURS", "ExportError", "StageInfo", "message_bytes", "robot_stages"]
+
+#: layers that exchange one message per layer and use the receiver-side combine below
+ONE_ROUND = (GreedyConv, OffsetConv, GCNConv, GATConv, SAGEConv)
+
+
+class ExportError(ValueError):
+    """A part of the planner that the per-robot programs cannot express (named in the message)."""
 
 
 @dataclass(frozen=True)
@@ -55,135 +70,385 @@ class StageInfo:
     out_state: int  # width of the state it writes (logits width for the final stage)
     out_message: int  # width of the message it sends (0 for the final stage)
     final: bool
+    inputs: tuple[str, ...] = ()  # names of its inputs, in order
+
+
+def _aggr_names(layer: nn.Module) -> list[str]:
+    aggr = layer.aggr
+    names = [aggr] if isinstance(aggr, str) else list(aggr)
+    out = []
+    for a in names:
+        a = {"add": "sum"}.get(str(a), str(a))
+        if a not in ("sum", "mean", "max"):
+            raise ExportError(
+                f"layer {type(layer).__name__} with aggr={aggr!r} cannot be exported per robot; "
+                "allowed aggregations: sum, mean, max"
+            )
+        out.append(a)
+    return out
+
+
+def _check_layer(layer: nn.Module, index: int) -> None:
+    """Refuse, with one line naming the part, a layer option the programs cannot express."""
+    name = f"planner.gnn layer {index} ({type(layer).__name__})"
+    if isinstance(layer, GraphFilter):
+        return
+    if isinstance(layer, TAGConv):
+        if layer.normalize:
+            raise ExportError(
+                f"{name}: TAGConv(normalize=True) is not exported; use normalize=false"
+            )
+        return
+    if isinstance(layer, GCNConv):
+        if not layer.normalize or not layer.add_self_loops or layer.cached:
+            raise ExportError(
+                f"{name}: only GCNConv(normalize, add_self_loops, not cached) exports"
+            )
+        return
+    if isinstance(layer, GATConv):
+        if layer.edge_dim is not None or getattr(layer, "res", None) is not None:
+            raise ExportError(f"{name}: GATConv with edge_dim or residual is not exported")
+        if not layer.add_self_loops:
+            raise ExportError(f"{name}: GATConv(add_self_loops=False) is not exported")
+        return
+    if isinstance(layer, SAGEConv):
+        if layer.project:
+            raise ExportError(f"{name}: SAGEConv(project=True) is not exported")
+        _aggr_names(layer)
+        return
+    if isinstance(layer, OffsetConv):
+        _aggr_names(layer)
+        return
+    raise ExportError(
+        f"{name} cannot be exported per robot; exportable layers: GraphFilter, GreedyConv, "
+        "OffsetConv, TAGConv, GCNConv, GATConv, SAGEConv"
+    )
 
 
 def _check_exportable(model: D2CoPlan) -> None:
-    """Raise a clear error unless ``model`` is made of parts the per-robot programs know."""
-    if not isinstance(model.encoder, CropMapEncoder | FullMapEncoder):
-        raise TypeError(
-            f"per-robot export knows the crop and full encoders, got {type(model.encoder).__name__}"
+    """Raise :class:`ExportError` naming the first part the per-robot programs do not know."""
+    if not isinstance(model.encoder, CropMapEncoder | FullMapEncoder | CountEncoder):
+        raise ExportError(
+            f"planner.encoder {type(model.encoder).__name__} cannot be exported per robot; "
+            "exportable encoders: CountEncoder, CropMapEncoder, FullMapEncoder"
         )
-    for layer in model.gnn:
-        if type(layer) is not GraphFilter:
-            raise TypeError(
-                f"per-robot export needs graph-filter layers (d2coplan.nn.GraphFilter), got "
-                f"{type(layer).__name__}; other PyG layers are not split into message rounds"
-            )
+    for i, layer in enumerate(model.gnn):
+        _check_layer(layer, i)
+    if _needs_edges(model) and not isinstance(model.edges, PairOverlaps):
+        raise ExportError(
+            f"planner.gnn.edges {type(model.edges).__name__} cannot be exported per robot; "
+            "exportable: PairOverlaps"
+        )
+
+
+def _uses_edges(layer: nn.Module) -> bool:
+    return isinstance(layer, OffsetConv)
+
+
+def _needs_edges(model: D2CoPlan) -> bool:
+    return any(_uses_edges(layer) for layer in model.gnn)
 
 
 def _encode(encoder: nn.Module, window: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
     """The model's encoder on one robot: ``[1, C, W, W], [1, 2] -> [1, F]`` (full encoder: dense)."""
-    if isinstance(encoder, CropMapEncoder):
+    if isinstance(encoder, CropMapEncoder | CountEncoder):
         return encoder(window, pos)
     # the sparse first block checks its input with a data-dependent branch; the dense path is the
     # same computation (the encoder's own docstring) and exports
     return MapEncoder.forward(encoder, window_maps(window, pos, encoder.grid), None)
 
 
-def _horner(layer: GraphFilter) -> bool:
-    """Whether ``layer`` runs its taps by Horner's rule (``F_out <= F_in``), as GraphFilter does."""
-    return layer.out_channels <= layer.in_channels
-
-
 def _aggregate(messages: torch.Tensor, s_row: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """``sum_j S_ij m_j`` over the real rows: ``[D, M], [D], bool [D] -> [1, M]``."""
     w = torch.where(mask, s_row, torch.zeros_like(s_row))
-    m = torch.where(mask[:, None], messages, torch.zeros_like(messages))
-    return (w[:, None] * m).sum(0, keepdim=True)
+    return (w[:, None] * messages).sum(0, keepdim=True)
 
 
-class _Plan:
-    """The per-robot computation as a flat list of local steps and message rounds."""
+def _reduce(values: torch.Tensor, mask: torch.Tensor, how: str) -> torch.Tensor:
+    """PyG's sum / mean / max aggregation of the real rows of ``[D, H]`` (empty: zeros): ``[1, H]``."""
+    m = mask[:, None]
+    if how == "max":
+        big = torch.where(m, values, torch.full_like(values, float("-inf"))).amax(0, keepdim=True)
+        return torch.where(m.any(0, keepdim=True), big, torch.zeros_like(big))
+    total = torch.where(m, values, torch.zeros_like(values)).sum(0, keepdim=True)
+    if how == "mean":
+        count = mask.to(values.dtype).sum().clamp(min=1.0)
+        return total / count
+    return total
 
-    def __init__(self, model: D2CoPlan) -> None:
-        _check_exportable(model)
-        self.model = model
-        # stages: list of lists of (kind, layer, k) local steps; a new stage starts at each round
-        self.stages: list[list[tuple[str, int, int]]] = [[("encode", -1, 0)]]
-        self.info: list[StageInfo] = []
-        for li, layer in enumerate(model.gnn):
-            kk = layer.K
-            if _horner(layer):
-                self.stages[-1].append(("horner_init", li, kk))
-                for k in range(kk - 1, -1, -1):
-                    self.stages.append([("horner_add", li, k)])
-                self.stages[-1].append(("finish_horner", li, 0))
-            else:
-                self.stages[-1].append(("taps_init", li, 0))
-                for k in range(1, kk + 1):
-                    self.stages.append([("taps_add", li, k)])
-                self.stages[-1].append(("finish_taps", li, 0))
-        self.stages[-1].append(("head", -1, 0))
 
-    def widths(self, stage: int) -> tuple[int, int]:
-        """``(state width, message width)`` after ``stage`` (the stage that ends in a round)."""
-        kind, li, _ = self.stages[stage + 1][0]
-        layer = self.model.gnn[li]
-        if kind == "horner_add":
-            return (layer.K + 1) * layer.out_channels, layer.out_channels
-        # taps_add k: the state holds taps 0..k-1
-        return self.stages[stage + 1][0][2] * layer.in_channels, layer.in_channels
+def _gcn_dinv(s_row: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """``deg^{-1/2}`` of GCN's normalisation with its self-loop of weight 1: ``[1, 1]``."""
+    w = torch.where(mask, s_row, torch.zeros_like(s_row))
+    deg = w.sum().reshape(1, 1) + 1.0
+    return deg.pow(-0.5)
+
+
+class _EdgeFeatures(nn.Module):
+    """:class:`PairOverlaps` for the edges ``j -> i`` into one robot: ``[D, 3 (+ 25)]``."""
+
+    def __init__(self, edges: PairOverlaps) -> None:
+        super().__init__()
+        self.half, self.comm_range = edges.half, edges.comm_range
+        self.scale, self.overlaps = edges.scale, edges.overlaps
+        self.register_buffer("fp", edges.fp.clone(), persistent=False)
+
+    def forward(
+        self, window: torch.Tensor, pos: torch.Tensor, nb_pos: torch.Tensor
+    ) -> torch.Tensor:
+        off = nb_pos - pos
+        feats = [off / self.comm_range, off.norm(dim=1, keepdim=True) / self.comm_range]
+        if self.overlaps:
+            feats.append(self._overlaps(window, pos, nb_pos) * self.scale)
+        return torch.cat(feats, dim=1)
+
+    def _overlaps(
+        self, window: torch.Tensor, pos: torch.Tensor, nb_pos: torch.Tensor
+    ) -> torch.Tensor:
+        h = self.half
+        side = 2 * h + 1
+        e = nb_pos.shape[0]
+        sat = integral_image(window[:, :1])  # [1, S+1, S+1]
+        off = (nb_pos.round() - pos.round()).long()  # [D, 2]
+        fi = self.fp[:, None, :].expand(5, 5, 4)
+        fj = self.fp[None, :, :].expand(5, 5, 4)
+        shift = torch.stack([off[:, 0], off[:, 0], off[:, 1], off[:, 1]], dim=1)
+        bj = fj[None] + shift[:, None, None, :]
+        r0 = torch.maximum(fi[None, ..., 0], bj[..., 0]) + h
+        r1 = torch.minimum(fi[None, ..., 1], bj[..., 1]) + h
+        c0 = torch.maximum(fi[None, ..., 2], bj[..., 2]) + h
+        c1 = torch.minimum(fi[None, ..., 3], bj[..., 3]) + h
+        r0, c0 = r0.clamp(0, side), c0.clamp(0, side)
+        r1, c1 = (r1 + 1).clamp(0, side), (c1 + 1).clamp(0, side)
+        empty = (r1 <= r0) | (c1 <= c0)
+        w = side + 1
+        flat = sat.reshape(-1)
+
+        def at(r: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+            return flat[(r * w + c).reshape(e, 25)]
+
+        total = at(r1, c1) - at(r0, c1) - at(r1, c0) + at(r0, c0)
+        return torch.where(empty.reshape(e, 25), torch.zeros_like(total), total)
+
+
+def _payload(
+    layer: nn.Module, h: torch.Tensor, s_row: torch.Tensor | None, mask: torch.Tensor | None
+) -> torch.Tensor:
+    """What robot ``j`` sends for a one-round layer, from its own features ``h [1, F_in]``."""
+    if isinstance(layer, GreedyConv):
+        return torch.cat([layer.lin_src(h), torch.softmax(layer.lin_pol(h), dim=-1)], dim=1)
+    if isinstance(layer, OffsetConv):
+        return layer.lin_src(h)
+    if isinstance(layer, GCNConv):
+        assert s_row is not None and mask is not None
+        return torch.cat([layer.lin(h), _gcn_dinv(s_row, mask)], dim=1)
+    if isinstance(layer, GATConv):
+        lin = layer.lin if layer.lin is not None else layer.lin_src
+        x = lin(h).view(1, layer.heads, layer.out_channels)
+        alpha = (x * layer.att_src).sum(-1)
+        return torch.cat([x.reshape(1, -1), alpha], dim=1)
+    return h  # SAGEConv
+
+
+def _combine(
+    layer: nn.Module,
+    h: torch.Tensor,
+    nb: torch.Tensor,
+    s_row: torch.Tensor,
+    mask: torch.Tensor,
+    edge_attr: torch.Tensor | None,
+) -> torch.Tensor:
+    """Robot ``i``'s output of a one-round layer ``[1, F_out]`` from ``h_i`` and its neighbours'
+    payloads ``nb [D, P]`` (in the order of operations of the batched layer)."""
+    if isinstance(layer, OffsetConv):
+        assert edge_attr is not None
+        hid = layer.hidden
+        src = nb[:, :hid]
+        if isinstance(layer, GreedyConv):
+            a = layer.n_actions
+            p = nb[:, hid : hid + a]
+            z = F.relu(layer.lin_dst(h) + src + layer.lin_edge(edge_attr))
+            msg = layer.lin_msg(z)
+            gate = torch.sigmoid(layer.lin_gate(z))
+            ov = edge_attr[:, layer.overlap_start : layer.overlap_start + a * a].view(-1, a, a)
+            lost = gate * torch.bmm(ov, p.unsqueeze(-1)).squeeze(-1)
+            both = torch.cat([msg, lost], dim=1)
+            agg = torch.cat([_reduce(both, mask, how) for how in _aggr_names(layer)], dim=1)
+            parts = agg.view(1, -1, hid + a)
+            msg_agg = parts[..., :hid].reshape(1, -1)
+            lost_agg = parts[:, 0, hid:]
+            return layer.lin_self(h) + layer.lin_out(msg_agg) + layer.lin_lost(lost_agg)
+        msg = layer.lin_msg(F.relu(layer.lin_dst(h) + src + layer.lin_edge(edge_attr)))
+        agg = torch.cat([_reduce(msg, mask, how) for how in _aggr_names(layer)], dim=1)
+        return layer.lin_self(h) + layer.lin_out(agg)
+    if isinstance(layer, GCNConv):
+        f = layer.out_channels
+        xw_nb, dinv_nb = nb[:, :f], nb[:, f : f + 1]
+        xw = layer.lin(h)
+        dinv = _gcn_dinv(s_row, mask)
+        w = torch.where(mask[:, None], dinv_nb * s_row[:, None] * dinv, torch.zeros_like(dinv_nb))
+        out = (w * xw_nb).sum(0, keepdim=True) + (dinv * dinv) * xw
+        return out + layer.bias if layer.bias is not None else out
+    if isinstance(layer, GATConv):
+        heads, c = layer.heads, layer.out_channels
+        lin = layer.lin if layer.lin is not None else layer.lin_src
+        x = lin(h).view(1, heads, c)
+        a_src = (x * layer.att_src).sum(-1)  # [1, H]
+        a_dst = (x * layer.att_dst).sum(-1)  # [1, H]
+        x_nb = nb[:, : heads * c].view(-1, heads, c)
+        a_nb = nb[:, heads * c : heads * c + heads]  # [D, H]
+        e_nb = F.leaky_relu(a_nb + a_dst, layer.negative_slope)
+        e_self = F.leaky_relu(a_src + a_dst, layer.negative_slope)
+        e_nb = torch.where(mask[:, None], e_nb, torch.full_like(e_nb, float("-inf")))
+        top = torch.maximum(e_nb.amax(0, keepdim=True), e_self)
+        p_nb, p_self = (e_nb - top).exp(), (e_self - top).exp()
+        total = p_nb.sum(0, keepdim=True) + p_self + 1e-16
+        out = (p_nb / total)[..., None] * x_nb
+        out = out.sum(0, keepdim=True) + (p_self / total)[..., None] * x
+        out = out.reshape(1, heads * c) if layer.concat else out.mean(dim=1)
+        return out + layer.bias if layer.bias is not None else out
+    assert isinstance(layer, SAGEConv)
+    agg = torch.cat([_reduce(nb, mask, how) for how in _aggr_names(layer)], dim=1)
+    out = layer.lin_l(agg)
+    if layer.root_weight:
+        out = out + layer.lin_r(h)
+    if layer.normalize:
+        out = F.normalize(out, p=2.0, dim=-1)
+    return out
+
+
+def _schedule(model: D2CoPlan) -> list[list[tuple[str, int, int]]]:
+    """The per-robot computation as stages of local steps; a new stage starts at each round."""
+    stages: list[list[tuple[str, int, int]]] = [[("encode", -1, 0)]]
+    for li, layer in enumerate(model.gnn):
+        if isinstance(layer, GraphFilter) and layer.out_channels <= layer.in_channels:
+            kk = int(layer.K)
+            stages[-1].append(("horner_init", li, kk))
+            for k in range(kk - 1, -1, -1):
+                stages.append([("horner_add", li, k)])
+            stages[-1].append(("finish_horner", li, 0))
+        elif isinstance(layer, GraphFilter | TAGConv):
+            kk = int(layer.K)
+            stages[-1].append(("taps_init", li, 0))
+            for k in range(1, kk + 1):
+                stages.append([("taps_add", li, k)])
+            stages[-1].append(
+                ("finish_taps" if isinstance(layer, GraphFilter) else "finish_tag", li, 0)
+            )
+        else:
+            stages[-1].append(("send", li, 0))
+            stages.append([("recv", li, 0)])
+    stages[-1].append(("head", -1, 0))
+    return stages
 
 
 class RobotStage(nn.Module):
     """One per-robot program (see the module docstring for its inputs and outputs)."""
 
-    def __init__(self, model: D2CoPlan, plan: _Plan, index: int) -> None:
+    def __init__(self, model: D2CoPlan, steps: list[tuple[str, int, int]], final: bool) -> None:
         super().__init__()
-        self.steps = list(plan.stages[index])
-        self.index, self.final = index, index == len(plan.stages) - 1
-        # hold only the parts this stage runs, so that each saved program carries only its weights
+        self.steps, self.final = list(steps), final
         kinds = {kind for kind, _, _ in self.steps}
+        # hold only the parts this stage runs, so that each saved program carries only its weights
         self.encoder = model.encoder if "encode" in kinds else None
         self.head = model.head if "head" in kinds else None
-        weighted = ("horner_init", "finish_horner", "finish_taps")
-        used = sorted({li for kind, li, _ in self.steps if kind in weighted})
+        used = sorted({li for kind, li, _ in self.steps if li >= 0})
         self.layers = nn.ModuleDict({str(li): model.gnn[li] for li in used})
-        self._weighted = frozenset(used)
+        self.edge_layers = {li for li in used if _uses_edges(model.gnn[li])}
+        self.window = 2 * model.half + 1
+        self.ctx = 2 + self.window * self.window if _needs_edges(model) else 0
+        self.edges = _EdgeFeatures(model.edges) if self.ctx and model.edges is not None else None
         self.f_out = [int(layer.out_channels) for layer in model.gnn]
+        self.needs_rows = any(kind == "send" for kind, _, _ in self.steps)
 
     def _run(
-        self, state: torch.Tensor | None, cur: torch.Tensor | None, h: torch.Tensor | None
+        self,
+        core: torch.Tensor | None,
+        ctx: torch.Tensor | None,
+        h: torch.Tensor | None,
+        nb: torch.Tensor | None,
+        s_row: torch.Tensor | None,
+        mask: torch.Tensor | None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Apply this stage's local steps; returns ``(state, message)`` or ``(logits, action)``."""
+        cur: torch.Tensor | None = None
         for kind, li, k in self.steps:
+            layer = self.layers[str(li)] if li >= 0 else None
             if kind == "encode":
                 continue
-            layer = self.layers[str(li)] if li in self._weighted else None
             if kind == "horner_init":
-                assert layer is not None and h is not None
+                assert isinstance(layer, GraphFilter) and h is not None
                 f_out, k1 = layer.out_channels, layer.K + 1
                 w = layer.weight.permute(1, 0, 2).reshape(layer.in_channels, k1 * f_out)
-                state = h @ w
-                cur = state[:, layer.K * f_out :]
+                core = h @ w
+                cur = core[:, layer.K * f_out :]
             elif kind == "horner_add":
-                assert state is not None and cur is not None
+                assert (
+                    core is not None and nb is not None and s_row is not None and mask is not None
+                )
                 f_out = self.f_out[li]
-                cur = state[:, k * f_out : (k + 1) * f_out] + cur
+                cur = core[:, k * f_out : (k + 1) * f_out] + _aggregate(nb, s_row, mask)
             elif kind == "finish_horner":
-                assert layer is not None and cur is not None
+                assert isinstance(layer, GraphFilter) and cur is not None
                 h = F.relu(cur + layer.bias if layer.bias is not None else cur)
-                state = cur = None
+                core = cur = None
             elif kind == "taps_init":
                 assert h is not None
-                state, cur = h, h
+                core, cur = h, h
             elif kind == "taps_add":
-                assert state is not None and cur is not None
-                state = torch.cat([state, cur], dim=1)
+                assert (
+                    core is not None and nb is not None and s_row is not None and mask is not None
+                )
+                cur = _aggregate(nb, s_row, mask)
+                core = torch.cat([core, cur], dim=1)
             elif kind == "finish_taps":
-                assert layer is not None and state is not None
+                assert isinstance(layer, GraphFilter) and core is not None
                 k1 = layer.K + 1
-                out = state @ layer.weight.reshape(k1 * layer.in_channels, layer.out_channels)
+                out = core @ layer.weight.reshape(k1 * layer.in_channels, layer.out_channels)
                 h = F.relu(out + layer.bias if layer.bias is not None else out)
-                state = cur = None
+                core = cur = None
+            elif kind == "finish_tag":
+                assert isinstance(layer, TAGConv) and core is not None
+                f_in = layer.in_channels
+                out = layer.lins[0](core[:, :f_in])
+                for kk, lin in enumerate(layer.lins[1:], start=1):
+                    out = out + lin(core[:, kk * f_in : (kk + 1) * f_in])
+                if layer.bias is not None:
+                    out = out + layer.bias
+                h = F.relu(out)
+                core = cur = None
+            elif kind == "send":
+                assert layer is not None and h is not None
+                core = h
+                cur = _payload(layer, h, s_row, mask)
+                if li in self.edge_layers:
+                    assert ctx is not None
+                    cur = torch.cat([cur, ctx[:, :2]], dim=1)
+            elif kind == "recv":
+                assert layer is not None and core is not None and nb is not None
+                assert s_row is not None and mask is not None
+                edge_attr = None
+                if li in self.edge_layers:
+                    assert ctx is not None and self.edges is not None
+                    nb, nb_pos = nb[:, :-2], nb[:, -2:]
+                    win = ctx[:, 2:].reshape(1, 1, self.window, self.window)
+                    edge_attr = self.edges(win, ctx[:, :2], nb_pos)
+                h = F.relu(_combine(layer, core, nb, s_row, mask, edge_attr))
+                core = cur = None
             elif kind == "head":
                 assert h is not None and self.head is not None
                 logits = self.head(h)
                 return logits, logits.argmax(-1)
-            else:  # pragma: no cover - the plan only makes the kinds above
+            else:  # pragma: no cover - the schedule only makes the kinds above
                 raise AssertionError(kind)
-        assert state is not None and cur is not None
+        assert core is not None and cur is not None
+        state = torch.cat([core, ctx], dim=1) if ctx is not None else core
         return state, cur
+
+    def _context(self, window: torch.Tensor, pos: torch.Tensor) -> torch.Tensor | None:
+        if not self.ctx:
+            return None
+        return torch.cat([pos, window[:, 0].reshape(1, -1)], dim=1)
 
 
 class EncodeStage(RobotStage):
@@ -193,7 +458,19 @@ class EncodeStage(RobotStage):
         """Encode the robot's window and run its layer steps up to the first message round."""
         assert self.encoder is not None
         h = _encode(self.encoder, window, pos)
-        return self._run(None, None, h)
+        return self._run(None, self._context(window, pos), h, None, None, None)
+
+
+class EncodeRowStage(RobotStage):
+    """Stage 0 of a planner whose first message needs the robot's row of S (GCN's degree)."""
+
+    def forward(
+        self, window: torch.Tensor, pos: torch.Tensor, s_row: torch.Tensor, mask: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Encode the robot's window and run its layer steps up to the first message round."""
+        assert self.encoder is not None
+        h = _encode(self.encoder, window, pos)
+        return self._run(None, self._context(window, pos), h, None, s_row, mask)
 
 
 class HopStage(RobotStage):
@@ -202,28 +479,52 @@ class HopStage(RobotStage):
     def forward(
         self, state: torch.Tensor, messages: torch.Tensor, s_row: torch.Tensor, mask: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Sum the neighbours' messages with the robot's row of S, then run to the next round."""
-        agg = _aggregate(messages, s_row, mask)
-        return self._run(state, agg, None)
+        """Read the neighbours' messages of the last round, then run to the next round."""
+        # padded rows may hold anything: they never reach an output
+        messages = torch.where(mask[:, None], messages, torch.zeros_like(messages))
+        s_row = torch.where(mask, s_row, torch.zeros_like(s_row))
+        ctx = state[:, state.shape[1] - self.ctx :] if self.ctx else None
+        core = state[:, : state.shape[1] - self.ctx]
+        return self._run(core, ctx, None, messages, s_row, mask)
 
 
-def robot_stages(model: D2CoPlan) -> tuple[list[RobotStage], list[StageInfo]]:
-    """The per-robot programs of ``model`` (eval mode) and what each reads and writes."""
+def robot_stages(
+    model: D2CoPlan, max_neighbours: int = MAX_NEIGHBOURS
+) -> tuple[list[RobotStage], list[StageInfo]]:
+    """The per-robot programs of ``model`` (eval mode) and what each reads and writes.
+
+    Raises :class:`ExportError` naming the part of the planner that cannot be split per robot.
+    """
     model = model.eval()
-    plan = _Plan(model)
+    _check_exportable(model)
+    plan = _schedule(model)
     stages: list[RobotStage] = []
     infos: list[StageInfo] = []
-    n = len(plan.stages)
     prev_state = prev_msg = 0
-    for i in range(n):
-        stage: RobotStage = (EncodeStage if i == 0 else HopStage)(model, plan, i)
-        stages.append(stage.eval())
-        if i == n - 1:
-            out_state, out_msg = model.n_actions, 0
+    d = int(max_neighbours)
+    for i, steps in enumerate(plan):
+        final = i == len(plan) - 1
+        if i == 0:
+            cls = (
+                EncodeRowStage
+                if any(k == "send" and isinstance(model.gnn[li], GCNConv) for k, li, _ in steps)
+                else EncodeStage
+            )
         else:
-            out_state, out_msg = plan.widths(i)
-        name = "encode" if i == 0 else f"hop{i}"
-        infos.append(StageInfo(name, prev_state, prev_msg, out_state, out_msg, i == n - 1))
+            cls = HopStage
+        stage = cls(model, steps, final).eval()
+        names = ("window", "pos") if cls is EncodeStage else ("window", "pos", "s_row", "mask")
+        if cls is HopStage:
+            names = ("state", "messages", "s_row", "mask")
+        info = StageInfo(
+            "encode" if i == 0 else f"hop{i}", prev_state, prev_msg, 0, 0, final, names
+        )
+        with torch.no_grad():
+            outs = stage(*example_inputs(model, info, d))
+        out_state, out_msg = int(outs[0].shape[-1]), 0 if final else int(outs[1].shape[-1])
+        info = StageInfo(info.name, prev_state, prev_msg, out_state, out_msg, final, names)
+        stages.append(stage)
+        infos.append(info)
         prev_state, prev_msg = out_state, out_msg
     return stages, infos
 
@@ -232,16 +533,20 @@ def example_inputs(
     model: D2CoPlan, info: StageInfo, max_neighbours: int = MAX_NEIGHBOURS
 ) -> tuple[torch.Tensor, ...]:
     """Inputs of the right shapes and dtypes for tracing one stage."""
-    if info.name == "encode":
-        w = model.half * 2 + 1
-        return torch.zeros(1, model.in_channels, w, w), torch.zeros(1, 2)
     d = int(max_neighbours)
-    return (
-        torch.zeros(1, info.in_state),
-        torch.zeros(d, info.in_message),
-        torch.zeros(d),
-        torch.zeros(d, dtype=torch.bool),
+    w = model.half * 2 + 1
+    made = {
+        "window": torch.zeros(1, model.in_channels, w, w),
+        "pos": torch.zeros(1, 2),
+        "state": torch.zeros(1, info.in_state),
+        "messages": torch.zeros(d, info.in_message),
+        "s_row": torch.zeros(d),
+        "mask": torch.zeros(d, dtype=torch.bool),
+    }
+    names = info.inputs or (
+        ("window", "pos") if info.name == "encode" else ("state", "messages", "s_row", "mask")
     )
+    return tuple(made[n] for n in names)
 
 
 def message_bytes(infos: list[StageInfo], bytes_per_value: int = 4) -> int:

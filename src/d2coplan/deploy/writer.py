@@ -1,28 +1,28 @@
 """Write the per-robot programs of a D2CoPlan as ONNX and ``torch.export`` files plus a manifest.
 
-``<out>/manifest.json`` names every stage, its inputs and outputs (name, shape, dtype), its files and
-the message sizes; ``<out>/torch/<stage>.pt2`` are ``torch.export`` programs
-(``torch.export.load(path).module()``), ``<out>/onnx/<stage>.onnx`` ONNX models (opset of the
-``torch.onnx`` dynamo exporter, weights inside the file). Neighbour inputs are padded to a fixed
+``<out>/manifest.json`` names every stage, its inputs and outputs (name, shape, dtype), its files
+and the message sizes, and records the world and the checkpoint's SHA-256 (``extra``);
+``<out>/torch/<stage>.pt2`` are ``torch.export`` programs, ``<out>/onnx/<stage>.onnx`` ONNX models
+(weights inside the file), and ``<out>/robot.py`` the runtime a robot runs them with (numpy +
+onnxruntime, :mod:`d2coplan.deploy.robot`). Neighbour inputs are padded to a fixed
 ``max_neighbours`` with a mask (see :mod:`d2coplan.deploy.programs`).
 
 Why these formats: ``torch.export`` is the torch-native one because TorchScript is deprecated in
-torch 2.x (``torch.jit.script`` warns), and because the ONNX exporter of torch 2.13 itself goes
-through ``torch.export``: both files come from the same traced graph. ONNX runs without torch
-(onnxruntime: 20-50 us per stage on this CPU), which is what a robot's computer would carry.
-Fixed shapes (padding + mask) rather than a dynamic neighbour axis: an isolated robot has zero
-neighbours, and ``torch.export`` specialises sizes 0 and 1, so a fixed ``D`` is the shape that
-exports cleanly and runs every team.
+torch 2.x, and the ONNX exporter of torch 2.13 itself goes through ``torch.export``: both files come
+from the same traced graph. ONNX runs without torch (onnxruntime), which is what a robot's computer
+would carry. Fixed shapes (padding + mask) rather than a dynamic neighbour axis: an isolated robot
+has zero neighbours, and ``torch.export`` specialises sizes 0 and 1, so a fixed ``D`` is the shape
+that exports cleanly and runs every team.
 """
 
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import io
 import json
 import logging
 import os
+import shutil
 import warnings
 from collections.abc import Iterable, Iterator
 from dataclasses import asdict
@@ -33,18 +33,17 @@ import torch
 
 from ..io import atomic_write_text
 from ..nn.model import D2CoPlan
-from .programs import MAX_NEIGHBOURS, example_inputs, message_bytes, robot_stages
+from .config import MAX_NEIGHBOURS
+from .programs import ExportError, example_inputs, message_bytes, robot_stages
+from .robot import FORMAT, FORMATS, MANIFEST, MAX_NEIGHBOURS_LIMIT, sha256
 
-MANIFEST = "manifest.json"
-FORMAT = "d2coplan-robot-programs-v1"
-FORMATS = ("torch", "onnx")
+RUNTIME_FILE = "robot.py"
 
 
 def stage_io(info: Any) -> tuple[list[str], list[str]]:
     """Input and output names of one stage."""
-    inputs = ["window", "pos"] if info.name == "encode" else ["state", "messages", "s_row", "mask"]
     outputs = ["logits", "action"] if info.final else ["next_state", "message"]
-    return inputs, outputs
+    return list(info.inputs), outputs
 
 
 def _describe(names: list[str], tensors: Iterable[torch.Tensor]) -> list[dict[str, Any]]:
@@ -77,12 +76,13 @@ def _require_onnx() -> None:
     missing = [m for m in ("onnx", "onnxscript") if importlib.util.find_spec(m) is None]
     if missing:
         raise ImportError(
-            f"exporting ONNX needs {missing}: pip install 'd2coplan[deploy]' (or pass formats=torch)"
+            f"exporting ONNX needs {missing}: pip install 'd2coplan[deploy]' (or pass formats=[torch])"
         )
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip().splitlines()
+    return f"{type(err).__name__}: {text[0] if text else ''}"
 
 
 def export_planner(
@@ -92,67 +92,77 @@ def export_planner(
     formats: Iterable[str] = FORMATS,
     extra: dict[str, Any] | None = None,
 ) -> Path:
-    """Write ``model``'s per-robot programs into ``out``; returns the manifest's path."""
+    """Write ``model``'s per-robot programs into ``out``; returns the manifest's path.
+
+    Raises :class:`~d2coplan.deploy.programs.ExportError` (one line naming the part or the stage)
+    when the planner cannot be exported, ``ValueError`` for arguments out of range.
+    """
     formats = tuple(formats)
     bad = [f for f in formats if f not in FORMATS]
     if bad or not formats:
-        raise ValueError(f"formats={list(formats)} is invalid; allowed: a subset of {FORMATS}")
-    if int(max_neighbours) < 1:
-        raise ValueError(f"max_neighbours={max_neighbours} is out of range; allowed: >= 1")
+        raise ValueError(
+            f"formats={list(formats)} is invalid; allowed: a non-empty subset of {FORMATS}"
+        )
+    d = max_neighbours
+    if isinstance(d, bool) or not isinstance(d, int) or not 1 <= d <= MAX_NEIGHBOURS_LIMIT:
+        raise ValueError(f"max_neighbours={d} is out of range; allowed: 1..{MAX_NEIGHBOURS_LIMIT}")
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"out={out} is a file; allowed: a folder (new or existing)")
     if "onnx" in formats:
         _require_onnx()
-    out = Path(out)
     model = model.eval()
-    stages, infos = robot_stages(model)
+    stages, infos = robot_stages(model, d)
     entries = []
     for stage, info in zip(stages, infos, strict=True):
-        args = example_inputs(model, info, max_neighbours)
+        args = example_inputs(model, info, d)
         in_names, out_names = stage_io(info)
         with torch.no_grad():
             outs = stage(*args)
         entry: dict[str, Any] = {
-            **asdict(info),
+            **{k: v for k, v in asdict(info).items() if k != "inputs"},
             "inputs": _describe(in_names, args),
             "outputs": _describe(out_names, outs),
             "files": {},
         }
-        with _quiet(), torch.no_grad():
-            if "torch" in formats:
-                path = out / "torch" / f"{info.name}.pt2"
-                path.parent.mkdir(parents=True, exist_ok=True)
-                torch.export.save(torch.export.export(stage, args), str(path))
-                entry["files"]["torch"] = {
-                    "path": str(path.relative_to(out)),
-                    "sha256": _sha256(path),
-                }
-            if "onnx" in formats:
-                path = out / "onnx" / f"{info.name}.onnx"
-                path.parent.mkdir(parents=True, exist_ok=True)
-                torch.onnx.export(
-                    stage,
-                    args,
-                    str(path),
-                    input_names=in_names,
-                    output_names=out_names,
-                    dynamo=True,
-                    external_data=False,
-                    verbose=False,
-                )
-                entry["files"]["onnx"] = {
-                    "path": str(path.relative_to(out)),
-                    "sha256": _sha256(path),
-                }
+        for fmt in formats:
+            sub = "torch" if fmt == "torch" else "onnx"
+            path = out / sub / f"{info.name}.{'pt2' if fmt == 'torch' else 'onnx'}"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                with _quiet(), torch.no_grad():
+                    if fmt == "torch":
+                        torch.export.save(torch.export.export(stage, args), str(path))
+                    else:
+                        torch.onnx.export(
+                            stage,
+                            args,
+                            str(path),
+                            input_names=in_names,
+                            output_names=out_names,
+                            dynamo=True,
+                            external_data=False,
+                            verbose=False,
+                        )
+            except Exception as err:  # the exporters raise many kinds; one line names the stage
+                parts = ", ".join(sorted({type(m).__name__ for m in stage.layers.values()})) or "-"
+                raise ExportError(
+                    f"stage {info.name} (layers: {parts}) cannot be exported as {fmt}: "
+                    f"{_first_line(err)}"
+                ) from None
+            entry["files"][fmt] = {"path": path.relative_to(out).as_posix(), "sha256": sha256(path)}
         entries.append(entry)
     manifest = {
         "format": FORMAT,
         "formats": list(formats),
-        "max_neighbours": int(max_neighbours),
+        "max_neighbours": d,
         "window": 2 * model.half + 1,
         "in_channels": model.in_channels,
         "n_actions": model.n_actions,
         "grid": model.grid,
         "gnn_features": model.gnn_features,
-        "k_hops": [int(layer.K) for layer in model.gnn],
+        "layers": [type(layer).__name__ for layer in model.gnn],
+        "encoder": type(model.encoder).__name__,
         "message_rounds": len(infos) - 1,
         "message_floats": [i.out_message for i in infos if i.out_message],
         "message_bytes_per_decision": message_bytes(infos),
@@ -160,15 +170,18 @@ def export_planner(
             "window": "the robot's local map as an egocentric W x W window (float 0/1 targets "
             "inside its plus-shaped footprint union, zero off the grid), see d2coplan.world.windows",
             "pos": "the robot's (row, col) cell as float",
-            "messages": "neighbours' messages of the previous round, rows in any fixed order, "
-            "padded to max_neighbours",
+            "messages": "neighbours' messages of the previous round, padded to max_neighbours, "
+            "rows in the same neighbour order in every round",
             "s_row": "S_ij of those neighbours (graph shift operator row; lambda_max is given)",
             "mask": "true for real rows; padded rows are ignored",
+            "runtime": f"{RUNTIME_FILE}: python {RUNTIME_FILE} check <folder> <team.npz> "
+            "(numpy + onnxruntime only)",
         },
         "stages": entries,
         "extra": dict(extra or {}),
     }
     out.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(Path(__file__).with_name("robot.py"), out / RUNTIME_FILE)
     path = out / MANIFEST
     atomic_write_text(json.dumps(manifest, indent=2) + "\n", path)
     return path
