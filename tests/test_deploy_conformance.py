@@ -3,7 +3,8 @@
 Parametrised over ``conf/planner`` like the layer conformance tests: every graph layer with the
 default encoder and edges, every encoder with the default layer, the edge-free options, and (slow)
 the whole encoder x layer x edges product on 100 seeded scenes at N = 4, 20, 50 of the paper world.
-Per-robot actions must equal the batched ones and logits agree within 1e-5.
+Per-robot actions must equal the batched ones and logits agree within 1e-5 (relative to the
+logit's size where it exceeds 1).
 """
 
 from __future__ import annotations
@@ -73,8 +74,10 @@ def assert_conforms(model, world: WorldConfig, folder: Path, team_sizes, n_scene
         for programs in progs:
             actions, logits = run_scenes(programs, world, scenes)
             assert torch.equal(actions, ref_actions), (programs.backend, n)
-            diff = float((logits - ref_logits).abs().max())
-            assert diff <= 1e-5, (programs.backend, n, diff)
+            # within 1e-5, relative to the logit's size once it exceeds 1 (float32 sums in
+            # another order: the batched layers scatter, a robot sums its inbox densely)
+            err = (logits - ref_logits).abs() / ref_logits.abs().clamp(min=1.0)
+            assert float(err.max()) <= 1e-5, (programs.backend, n, float(err.max()))
 
 
 FAST = (

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -106,10 +107,8 @@ def test_the_payload_would_run_without_the_check(exported: Path, tmp_path: Path)
     folder = copy_of(exported, tmp_path)
     marker = tmp_path / "pwned"
     rewrite_pt2(folder / "torch" / "encode.pt2", poison_weights(marker))
-    try:
+    with contextlib.suppress(Exception):
         torch.export.load(str(folder / "torch" / "encode.pt2"))
-    except Exception:
-        pass
     assert marker.exists()
 
 
