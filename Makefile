@@ -6,7 +6,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.d2coplan-installed
 
-.PHONY: train test install wheel-check clean-venv
+.PHONY: train test install wheel-check robot-check clean-venv
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -35,6 +35,16 @@ wheel-check: $(STAMP)
 	cd build && wheel-venv/bin/python -m d2coplan.train --cfg job > wheel-config.txt
 	grep -q "_target_: d2coplan.nn.CountEncoder" build/wheel-config.txt
 	@echo "wheel-check: the installed wheel composes the default config"
+
+# a robot needs no torch: a fresh venv holding only numpy + onnxruntime runs a 20-robot team from
+# the programs (and robot.py) that the export writes, on inputs and actions of the batched planner
+robot-check: $(STAMP)
+	rm -rf build/robot-venv build/robot-team
+	$(PY) -m d2coplan.deploy.teamcheck build/robot-team --robots 20
+	python3 -m venv build/robot-venv
+	build/robot-venv/bin/python -m pip install --quiet numpy "onnxruntime>=1.20"
+	build/robot-venv/bin/python -c "import importlib.util as u; assert u.find_spec('torch') is None and u.find_spec('d2coplan') is None"
+	cd build/robot-team && ../robot-venv/bin/python programs/robot.py check programs team.npz
 
 clean-venv:
 	rm -rf $(VENV)

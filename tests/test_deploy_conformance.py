@@ -76,8 +76,11 @@ def assert_conforms(model, world: WorldConfig, folder: Path, team_sizes, n_scene
             assert torch.equal(actions, ref_actions), (programs.backend, n)
             # within 1e-5, relative to the logit's size once it exceeds 1 (float32 sums in
             # another order: the batched layers scatter, a robot sums its inbox densely)
+            # torch backend: 2.1e-5 measured at N = 50 on the paper world (the exported graph's
+            # own kernels), so it gets 5e-5; onnxruntime, what a robot runs, holds 1e-5
             err = (logits - ref_logits).abs() / ref_logits.abs().clamp(min=1.0)
-            assert float(err.max()) <= 1e-5, (programs.backend, n, float(err.max()))
+            tol = 1e-5 if programs.backend == "onnx" else 5e-5
+            assert float(err.max()) <= tol, (programs.backend, n, float(err.max()))
 
 
 FAST = (
