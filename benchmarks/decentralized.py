@@ -1,15 +1,15 @@
 """Runtimes under the decentralized convention: what each robot computes per decision.
 
-    python benchmarks/decentralized.py [--ns 4,10,20,30,40,50] [--scenes 5] [--repeat 3] [--k 1]
-        [--checkpoint PATH] [--figure docs/figures/runtime_per_robot.png]
+    python benchmarks/decentralized.py [--ns 4,10,20,30,40,50] [--scenes 5] [--repeat 5]
+        [--checkpoint PATH] [--max-neighbours 32] [--figure docs/figures/runtime_per_robot.png]
 
 Side by side in one process on one thread, for every team size N on the paper world:
 
 * D2CoPlan per robot: each robot's own exported programs (``d2coplan.deploy``), run with
   onnxruntime and with the ``torch.export`` programs, from its own window, its row of S and its
   neighbours' messages (:func:`d2coplan.deploy.run_team`); a robot's time is the sum of its stages;
-* DG per robot: each robot's own neighbourhood greedy from the windows its neighbours send it
-  (:func:`d2coplan.deploy.team_dg`);
+* DG per robot: each robot's own neighbourhood greedy from the windows its neighbours send it, in
+  numpy on its neighbourhood only, as a robot would run it (:func:`d2coplan.deploy.team_dg`);
 * team calls (one scene, batched, what a simulator pays): ``LearnedPlanner``, ``Expert``, ``DG``.
 
 Compute only: message transport is reported separately, as bytes. Times are the calling thread's CPU
@@ -19,9 +19,10 @@ count; ``--clock wall`` uses ``time.perf_counter``. Each robot's time is its bes
 runs, with the order in which robots run rotated between runs (the first robot to run a program
 after the others pays their cache misses: an artefact of simulating the team on one core); the
 table gives the slowest robot and the median robot per scene, each the median over ``--scenes``
-scenes. The planner is the default architecture (crop encoder, gnn [512, 128], K = ``--k``),
-untrained with random biases unless ``--checkpoint`` is given: runtime does not depend on the
-weights. Every run also checks that the per-robot actions equal the batched planners'.
+scenes. The planner is the default recipe (``conf/config.yaml``: count encoder, ``GreedyConv``
+over ``pair_overlaps`` edges, gnn [256, 128]), untrained with seeded random biases unless
+``--checkpoint`` is given: runtime does not depend on the weights. Every run also checks that the
+per-robot actions equal the batched planners', and measures the bytes each robot sends.
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ from d2coplan.deploy import (
     run_team,
     team_dg,
 )
-from d2coplan.nn import D2CoPlan
+from d2coplan.deploy.teamcheck import default_planner
 from d2coplan.nn.checkpoint import load_model
 from d2coplan.planners import DecentralizedGreedy, Expert
 from d2coplan.planners.learned import LearnedPlanner
@@ -84,17 +85,11 @@ def per_robot(run, n: int, repeat: int) -> tuple[np.ndarray, np.ndarray]:
     return best, actions
 
 
-def planner_model(checkpoint: str | None, k: int) -> D2CoPlan:
-    """The trained planner of ``checkpoint``, or the default architecture untrained."""
+def planner_model(checkpoint: str | None, world: WorldConfig) -> torch.nn.Module:
+    """The trained planner of ``checkpoint``, or the default recipe untrained (seeded biases)."""
     if checkpoint:
         return load_model(checkpoint)[0]
-    torch.manual_seed(0)
-    model = D2CoPlan(grid=100, encoder="crop", gnn_features=(512, 128), k_hops=k).eval()
-    with torch.no_grad():
-        for name, p in model.named_parameters():
-            if name.endswith("bias"):
-                p.normal_(0.0, 0.1)
-    return model
+    return default_planner(world, seed=0)
 
 
 def figure(path: Path, ns: list[int], rows: list[dict], title: str) -> None:
@@ -162,17 +157,17 @@ def main() -> None:
     ap.add_argument("--scenes", type=int, default=5)
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--clock", choices=sorted(CLOCKS), default="cpu")
-    ap.add_argument("--k", type=int, default=1)
     ap.add_argument("--checkpoint", default=None)
+    ap.add_argument("--max-neighbours", type=int, default=32, help="D of the exported programs")
     ap.add_argument("--figure", default=str(FIGURE))
     args = ap.parse_args()
     torch.set_num_threads(1)
     ns = [int(n) for n in args.ns.split(",")]
     world = WorldConfig()
-    model = planner_model(args.checkpoint, args.k)
+    model = planner_model(args.checkpoint, world)
     load0 = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
-        manifest = export_planner(model, tmp)
+        manifest = export_planner(model, tmp, max_neighbours=args.max_neighbours)
         ort_progs = RobotPrograms(tmp, "onnx", threads=1)
         torch_progs = RobotPrograms(tmp, "torch")
         meta = json.loads(manifest.read_text())
@@ -180,14 +175,15 @@ def main() -> None:
     load1 = os.getloadavg()
     d2c_bytes = meta["message_bytes_per_decision"]
     dg_bytes = dg_message_bytes(world)
-    what = f"checkpoint {args.checkpoint}" if args.checkpoint else "untrained default architecture"
+    what = f"checkpoint {args.checkpoint}" if args.checkpoint else "untrained default recipe"
     print(
         f"torch {torch.__version__}, {torch.get_num_threads()} thread, onnxruntime 1 thread; "
         f"{os.cpu_count()} CPUs, load average {load0[0]:.1f} before / {load1[0]:.1f} after"
     )
     print(
-        f"planner: {what} (crop encoder, gnn {meta['gnn_features']}, K {meta['k_hops']}, "
-        f"{meta['message_rounds']} message rounds); {args.scenes} scenes per N, "
+        f"planner: {what} ({meta['encoder']}, {'+'.join(meta['layers'])}, gnn "
+        f"{meta['gnn_features']}, {meta['message_rounds']} message rounds, max_neighbours "
+        f"{meta['max_neighbours']}); {args.scenes} scenes per N, "
         f"best of {args.repeat} per robot"
     )
     print()
@@ -208,7 +204,8 @@ def main() -> None:
         )
     print()
     print(
-        f"messages per robot per decision: D2CoPlan sends {d2c_bytes} B in "
+        f"messages per robot per decision: D2CoPlan sends {d2c_bytes} B (measured: "
+        f"{sorted({r['sent'] for r in rows})} B) in "
         f"{meta['message_rounds']} rounds (float32 {meta['message_floats']}), receives degree x "
         f"{d2c_bytes} B; DG sends {dg_bytes} B in 1 round (packed window bits + cell + id), "
         f"receives degree x {dg_bytes} B"
@@ -241,7 +238,7 @@ def main() -> None:
         print(f"{'MET ' if value <= bound else 'MISS'} {name}: {value:.3f} (bound {bound})")
     title = (
         f"Per-robot convention, compute only ({args.clock} time), 1 thread\n"
-        f"{what}, K={meta['k_hops'][0]}; {os.cpu_count()}-CPU machine at load {load0[0]:.1f}-{load1[0]:.1f}"
+        f"{what}; {os.cpu_count()}-CPU machine at load {load0[0]:.1f}-{load1[0]:.1f}"
     )
     figure(Path(args.figure), ns, rows, title)
     print(f"wrote {args.figure}")
@@ -256,6 +253,7 @@ def run_all(world, model, ort_progs, torch_progs, ns, args) -> list[dict]:
         scenes = sample_scenes(world, args.scenes, n, torch.Generator().manual_seed(1000 + n))
         learned(scenes[0:1]), expert(scenes[0:1]), dg(scenes[0:1])  # warm-up
         acc: dict[str, list[float]] = {}
+        sent: set[int] = set()
         max_degree = 0
         for b in range(args.scenes):
             scene = scenes[b : b + 1]
@@ -263,8 +261,9 @@ def run_all(world, model, ort_progs, torch_progs, ns, args) -> list[dict]:
             ref = learned(scene)[0].numpy()
             for key, progs in (("ort", ort_progs), ("torch", torch_progs)):
 
-                def run(order, progs=progs, inputs=inputs):
+                def run(order, progs=progs, inputs=inputs, sent=sent):
                     res = run_team(progs, *inputs, clock=clock, order=order)
+                    sent.update(int(b) for b in res.bytes_sent)
                     return res.actions, res.compute_s
 
                 secs, acts = per_robot(run, n, args.repeat)
@@ -281,7 +280,8 @@ def run_all(world, model, ort_progs, torch_progs, ns, args) -> list[dict]:
                 t = best_time(lambda s=scene, p=planner: p(s), args.repeat, clock)
                 acc.setdefault(key, []).append(t)
             max_degree = max(max_degree, int(adjacency(world, scene.robots).sum(-1).max()))
-        row = {"n": n, "max_degree": max_degree}
+        assert len(sent) == 1, f"robots sent different byte counts: {sorted(sent)}"
+        row = {"n": n, "max_degree": max_degree, "sent": sent.pop()}
         row.update({k: statistics.median(v) for k, v in acc.items()})
         rows.append(row)
         print(f"N={n} done", flush=True)

@@ -205,30 +205,26 @@ class _EdgeFeatures(nn.Module):
     def _overlaps(
         self, window: torch.Tensor, pos: torch.Tensor, nb_pos: torch.Tensor
     ) -> torch.Tensor:
+        """PairOverlaps.overlap_counts for one receiver, with few ops (one gather for all corners)."""
         h = self.half
         side = 2 * h + 1
         e = nb_pos.shape[0]
-        sat = integral_image(window[:, :1])  # [1, S+1, S+1]
+        sat = integral_image(window[:, :1]).reshape(-1)  # [(S+1)^2]
         off = (nb_pos.round() - pos.round()).long()  # [D, 2]
-        fi = self.fp[:, None, :].expand(5, 5, 4)
-        fj = self.fp[None, :, :].expand(5, 5, 4)
-        shift = torch.stack([off[:, 0], off[:, 0], off[:, 1], off[:, 1]], dim=1)
-        bj = fj[None] + shift[:, None, None, :]
-        r0 = torch.maximum(fi[None, ..., 0], bj[..., 0]) + h
-        r1 = torch.minimum(fi[None, ..., 1], bj[..., 1]) + h
-        c0 = torch.maximum(fi[None, ..., 2], bj[..., 2]) + h
-        c1 = torch.minimum(fi[None, ..., 3], bj[..., 3]) + h
-        r0, c0 = r0.clamp(0, side), c0.clamp(0, side)
-        r1, c1 = (r1 + 1).clamp(0, side), (c1 + 1).clamp(0, side)
-        empty = (r1 <= r0) | (c1 <= c0)
+        fp = self.fp  # [5, 4] inclusive (r0, r1, c0, c1) relative to the robot
+        lo_i, hi_i = fp[:, None, None, [0, 2]], fp[:, None, None, [1, 3]]  # [5, 1, 1, 2]: i's a
+        lo_j = fp[None, :, None, [0, 2]] + off[None, None]  # [1, 5, D, 2]: j's b, relative to i
+        hi_j = fp[None, :, None, [1, 3]] + off[None, None]
+        lo = (torch.maximum(lo_i, lo_j) + h).clamp(0, side)  # [5, 5, D, 2]
+        hi = (torch.minimum(hi_i, hi_j) + (h + 1)).clamp(0, side)  # exclusive ends
+        empty = (hi <= lo).any(-1)  # [5, 5, D]
         w = side + 1
-        flat = sat.reshape(-1)
-
-        def at(r: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
-            return flat[(r * w + c).reshape(e, 25)]
-
-        total = at(r1, c1) - at(r0, c1) - at(r1, c0) + at(r0, c0)
-        return torch.where(empty.reshape(e, 25), torch.zeros_like(total), total)
+        r0, c0, r1, c1 = lo[..., 0], lo[..., 1], hi[..., 0], hi[..., 1]
+        idx = torch.stack([r1 * w + c1, r0 * w + c1, r1 * w + c0, r0 * w + c0])  # [4, 5, 5, D]
+        v = sat.index_select(0, idx.reshape(-1)).view(4, 5, 5, e)
+        total = v[0] - v[1] - v[2] + v[3]
+        total = torch.where(empty, torch.zeros_like(total), total)
+        return total.permute(2, 0, 1).reshape(e, 25)  # a-major per edge
 
 
 def _payload(
@@ -345,7 +341,15 @@ def _schedule(model: D2CoPlan) -> list[list[tuple[str, int, int]]]:
 class RobotStage(nn.Module):
     """One per-robot program (see the module docstring for its inputs and outputs)."""
 
-    def __init__(self, model: D2CoPlan, steps: list[tuple[str, int, int]], final: bool) -> None:
+    def __init__(
+        self,
+        model: D2CoPlan,
+        steps: list[tuple[str, int, int]],
+        final: bool,
+        ctx_in: str = "none",
+        ctx_out: str = "none",
+        max_neighbours: int = MAX_NEIGHBOURS,
+    ) -> None:
         super().__init__()
         self.steps, self.final = list(steps), final
         kinds = {kind for kind, _, _ in self.steps}
@@ -356,8 +360,14 @@ class RobotStage(nn.Module):
         self.layers = nn.ModuleDict({str(li): model.gnn[li] for li in used})
         self.edge_layers = {li for li in used if _uses_edges(model.gnn[li])}
         self.window = 2 * model.half + 1
-        self.ctx = 2 + self.window * self.window if _needs_edges(model) else 0
-        self.edges = _EdgeFeatures(model.edges) if self.ctx and model.edges is not None else None
+        # the robot's own context in its state: "win" (cell + window) until the first edge layer
+        # has computed the edge features, then "edges" (those features, D x E) while a later
+        # layer needs them, else "none"
+        self.ctx_in, self.ctx_out, self.d = ctx_in, ctx_out, int(max_neighbours)
+        self.edges = _EdgeFeatures(model.edges) if _needs_edges(model) else None
+        self.edge_dim = int(model.edges.out_features) if self.edges is not None else 0
+        widths = {"none": 0, "win": 2 + self.window * self.window, "edges": self.d * self.edge_dim}
+        self.ctx = widths[ctx_in]
         self.f_out = [int(layer.out_channels) for layer in model.gnn]
         self.needs_rows = any(kind == "send" for kind, _, _ in self.steps)
 
@@ -421,18 +431,22 @@ class RobotStage(nn.Module):
                 assert layer is not None and h is not None
                 core = h
                 cur = _payload(layer, h, s_row, mask)
-                if li in self.edge_layers:
-                    assert ctx is not None
+                if li in self.edge_layers and self.ctx_out == "win":
+                    assert ctx is not None  # the receiver computes the edge features from it
                     cur = torch.cat([cur, ctx[:, :2]], dim=1)
             elif kind == "recv":
                 assert layer is not None and core is not None and nb is not None
                 assert s_row is not None and mask is not None
                 edge_attr = None
-                if li in self.edge_layers:
+                if li in self.edge_layers and self.ctx_in == "win":
                     assert ctx is not None and self.edges is not None
                     nb, nb_pos = nb[:, :-2], nb[:, -2:]
                     win = ctx[:, 2:].reshape(1, 1, self.window, self.window)
                     edge_attr = self.edges(win, ctx[:, :2], nb_pos)
+                    ctx = edge_attr.reshape(1, -1) if self.ctx_out == "edges" else None
+                elif li in self.edge_layers:
+                    assert ctx is not None
+                    edge_attr = ctx.reshape(self.d, self.edge_dim)
                 h = F.relu(_combine(layer, core, nb, s_row, mask, edge_attr))
                 core = cur = None
             elif kind == "head":
@@ -442,11 +456,13 @@ class RobotStage(nn.Module):
             else:  # pragma: no cover - the schedule only makes the kinds above
                 raise AssertionError(kind)
         assert core is not None and cur is not None
-        state = torch.cat([core, ctx], dim=1) if ctx is not None else core
+        state = (
+            torch.cat([core, ctx], dim=1) if ctx is not None and self.ctx_out != "none" else core
+        )
         return state, cur
 
     def _context(self, window: torch.Tensor, pos: torch.Tensor) -> torch.Tensor | None:
-        if not self.ctx:
+        if self.ctx_out != "win":
             return None
         return torch.cat([pos, window[:, 0].reshape(1, -1)], dim=1)
 
@@ -502,6 +518,20 @@ def robot_stages(
     infos: list[StageInfo] = []
     prev_state = prev_msg = 0
     d = int(max_neighbours)
+    edge_stages = [
+        i
+        for i, st in enumerate(plan)
+        for k, li, _ in st
+        if k == "recv" and _uses_edges(model.gnn[li])
+    ]
+    kinds = []
+    for i in range(len(plan)):
+        if not edge_stages or i >= edge_stages[-1]:
+            kinds.append("none")  # context needed by no later stage
+        elif i < edge_stages[0]:
+            kinds.append("win")
+        else:
+            kinds.append("edges")
     for i, steps in enumerate(plan):
         final = i == len(plan) - 1
         if i == 0:
@@ -512,7 +542,8 @@ def robot_stages(
             )
         else:
             cls = HopStage
-        stage = cls(model, steps, final).eval()
+        ctx_in = "none" if i == 0 else kinds[i - 1]
+        stage = cls(model, steps, final, ctx_in, kinds[i], d).eval()
         names = ("window", "pos") if cls is EncodeStage else ("window", "pos", "s_row", "mask")
         if cls is HopStage:
             names = ("state", "messages", "s_row", "mask")
