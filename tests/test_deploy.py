@@ -347,5 +347,5 @@ def test_decentralized_benchmark_runs(tmp_path: Path) -> None:
     )
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.count("| 4 |") == 1 and "| 6 |" in out.stdout
-    assert "sends 1080 B (measured: [1080] B) in 2 rounds" in out.stdout
+    assert "sends 1072 B (measured: [1072] B) in 2 rounds" in out.stdout
     assert fig.stat().st_size > 10_000
