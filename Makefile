@@ -43,8 +43,8 @@ robot-check: $(STAMP)
 	$(PY) -m d2coplan.deploy.teamcheck build/robot-team --robots 20
 	python3 -m venv build/robot-venv
 	build/robot-venv/bin/python -m pip install --quiet numpy "onnxruntime>=1.20"
-	build/robot-venv/bin/python -c "import importlib.util as u; assert u.find_spec('torch') is None and u.find_spec('d2coplan') is None"
-	cd build/robot-team && ../robot-venv/bin/python programs/robot.py check programs team.npz
+	build/robot-venv/bin/python -I -c "import importlib.util as u; assert u.find_spec('torch') is None and u.find_spec('d2coplan') is None"
+	cd build/robot-team && ../robot-venv/bin/python -I programs/robot.py check programs team.npz
 
 clean-venv:
 	rm -rf $(VENV)

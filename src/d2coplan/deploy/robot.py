@@ -400,7 +400,7 @@ def check(folder: str, team: str) -> int:
     n = want.size
     worst = max(res.compute_s) * 1e3 if n else math.nan
     print(
-        f"robot check: {same}/{n} robots match the batched planner's actions; slowest robot {worst:.2f} ms"
+        f"robot check: {same}/{n} robots match the batched planner's actions; slowest robot {worst:.2f} ms (one cold run)"
     )
     return 0 if same == n else 1
 
