@@ -349,3 +349,28 @@ def test_decentralized_benchmark_runs(tmp_path: Path) -> None:
     assert out.stdout.count("| 4 |") == 1 and "| 6 |" in out.stdout
     assert "sends 1072 B (measured: [1072] B) in 2 rounds" in out.stdout
     assert fig.stat().st_size > 10_000
+
+
+def test_export_command_writes_programs(tmp_path: Path) -> None:
+    """The real Hydra command, as a user types it, writes a folder that loads and is checksummed."""
+    import subprocess
+    import sys
+
+    ck = save_checkpoint(
+        tmp_path / "planner.pt", untrained(4, **TINY_KW), {"world": TINY.to_dict()}
+    )
+    out = subprocess.run(
+        [sys.executable, "-m", "d2coplan.export", f"planner.checkpoint={ck}", "out=progs"]
+        + ["max_neighbours=5", "formats=[torch]"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+        env=package_env(),
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert f"wrote {tmp_path / 'progs' / 'manifest.json'}" in out.stdout
+    programs = RobotPrograms(tmp_path / "progs", "torch", checkpoint=ck)
+    assert programs.max_neighbours == 5 and programs.manifest["extra"]["world"] == TINY.to_dict()
+    assert (tmp_path / "progs" / "robot.py").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["planner.pt", "progs"]  # nothing else
