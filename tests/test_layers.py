@@ -46,13 +46,22 @@ LAYERS: list[tuple[str, ...]] = [
         "d2coplan.export",
         "d2coplan.data.__main__",
         "d2coplan.rl.__main__",
+        "d2coplan.deploy.teamcheck",  # make robot-check: writes a team for the torch-free venv
     ),
 ]
 """Bottom to top; a module belongs to the layer of its longest listed prefix."""
 
-LAZY_ALLOWED: dict[str, str] = {}
-"""``"file.py:function"`` -> why that function imports a d2coplan module inside its body (at most
-10 entries; optional heavy third-party imports such as matplotlib may stay lazy without one)."""
+LAZY_ALLOWED: dict[str, str] = {
+    "deploy/__init__.py:__getattr__": "names load on first use, so that importing the robot "
+    "runtime (deploy/robot.py: numpy + onnxruntime) pulls in no torch",
+    "config/loader.py:import_plugins": "imports the user's own mapper/regime module that the "
+    "user's config names, so that it registers itself (never a checkpoint's)",
+    "nn/specs.py:resolve_target": "imports a component's module only when the caller trusts it "
+    "(planner.trusted_modules); nothing else a file names is ever imported",
+}
+"""``"file.py:function"`` -> why that function imports a module inside its body: a d2coplan import
+statement, or any ``importlib.import_module`` call (at most 10 entries; optional heavy third-party
+imports such as matplotlib may stay lazy without one)."""
 
 
 def module_files(src: Path) -> dict[str, Path]:
@@ -173,13 +182,22 @@ def cycles(src: Path) -> list[list[str]]:
 
 
 def lazy_imports(src: Path) -> list[str]:
-    """``file.py:function`` of every d2coplan import inside a function body."""
+    """``file.py:function`` of every d2coplan import inside a function body, and of every
+    ``importlib.import_module`` call (an import the graph above cannot see)."""
     mods = module_files(src)
     out = []
     for importer, _, _, func in imports(src):
         if func is not None:
             rel = mods[importer].relative_to(src).as_posix()
             out.append(f"{rel}:{func}")
+    for f in mods.values():
+        tree = ast.parse(f.read_text())
+        for fn in ast.walk(tree):
+            if isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef):
+                for node in ast.walk(fn):
+                    call = node.func if isinstance(node, ast.Call) else None
+                    if isinstance(call, ast.Attribute) and call.attr == "import_module":
+                        out.append(f"{f.relative_to(src).as_posix()}:{fn.name}")
     return sorted(set(out))
 
 
@@ -222,6 +240,9 @@ def test_the_contract_fails_on_a_planted_cycle_and_lazy_import(tmp_path: Path) -
     text = "\n\ndef _late():\n    from .graph import lambda_max\n\n    return lambda_max\n"
     copy = _planted(tmp_path, "world/neighbors.py", text)
     assert cycles(copy) == [["d2coplan.world.graph", "d2coplan.world.neighbors"]]
-    assert lazy_imports(copy) == ["world/neighbors.py:_late"]
+    assert [f for f in lazy_imports(copy) if f not in LAZY_ALLOWED] == ["world/neighbors.py:_late"]
+    hidden = "\n\ndef _hidden():\n    import importlib\n\n    return importlib.import_module('d2coplan')\n"
+    copy2 = _planted(tmp_path / "c", "nn/head.py", hidden)
+    assert "nn/head.py:_hidden" in lazy_imports(copy2)
     type_checking = "\nfrom typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from .. import rl\n"
     assert upward_imports(_planted(tmp_path / "b", "nn/head.py", type_checking))

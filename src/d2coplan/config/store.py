@@ -17,6 +17,7 @@ from pathlib import Path
 
 from hydra.core.config_store import ConfigStore
 
+from ..deploy.config import ExportConfig
 from ..mappers import MAPPERS
 from ..nn.configs import EDGE_CONFIGS, ENCODER_CONFIGS, LAYER_CONFIGS
 from ..paths import CONFIG_DIR
@@ -55,6 +56,7 @@ def schemas() -> dict[tuple[str | None, str], type]:
         ("data", "data_schema"): DataConfig,
         ("train", "train_schema"): TrainConfig,
         (None, "rl_schema"): RLConfig,
+        (None, "export_schema"): ExportConfig,
     }
     out.update(PLANNERS.schemas("planner"))
     out.update(ENCODER_CONFIGS.schemas("planner/encoder"))
