@@ -218,19 +218,39 @@ def test_a_failing_chunk_keeps_the_others(tmp_path: Path) -> None:
 
 
 def test_orphan_temp_files_of_interrupted_writes_are_removed(tmp_path: Path) -> None:
-    old = tmp_path / ".planner.pt.k2j4h5g6.tmp"  # a tempfile.mkstemp name of an older write
-    old2 = tmp_path / ".metrics.json.0a1b2c3d4e5f.tmp"
-    fresh = tmp_path / ".other.pt.abcdefgh.tmp"  # a write that may still be running
+    old = tmp_path / ".planner.pt.0a1b2c3d4e5f.d2coplan-tmp"  # a killed write of ours
+    fresh = tmp_path / ".other.pt.abcdef012345.d2coplan-tmp"  # a write that may still be running
     mine = tmp_path / ".notes.tmp"  # not ours: never touched
-    for f in (old, old2, fresh, mine):
+    for f in (old, fresh, mine):
         f.write_bytes(b"x")
     past = time.time() - ORPHAN_AGE_S - 60
-    for f in (old, old2, mine):
+    for f in (old, mine):
         os.utime(f, (past, past))
     atomic_save({"a": 1}, tmp_path / "x.pt")
-    assert not old.exists() and not old2.exists()
+    assert not old.exists()
     assert fresh.exists() and mine.exists()
     assert torch.load(tmp_path / "x.pt", weights_only=True) == {"a": 1}
+
+
+def test_orphan_clean_up_never_deletes_a_strangers_temp_files(tmp_path: Path) -> None:
+    """issue 24: ``.backup.20261216.tmp`` and ``.notes.md.draft_v2.tmp`` were lost in a trial."""
+    strangers = [
+        ".backup.20261216.tmp",
+        ".notes.md.draft_v2.tmp",
+        ".planner.pt.k2j4h5g6.tmp",  # a tempfile.mkstemp name: could be anyone's
+        ".metrics.json.0a1b2c3d4e5f.tmp",
+        ".x.0a1b2c3d4e5f.d2coplan-tmp.bak",
+    ]
+    past = time.time() - ORPHAN_AGE_S - 3600
+    for name in strangers:
+        (tmp_path / name).write_bytes(b"precious")
+        os.utime(tmp_path / name, (past, past))
+    atomic_save({"a": 1}, tmp_path / "x.pt")
+    atomic_write_json({"a": 1}, tmp_path / "m.json")
+    _, ds, _ = load_or_generate(CFG, 6, 3, seed=0, cache_dir=tmp_path, progress=False)
+    for name in strangers:
+        assert (tmp_path / name).read_bytes() == b"precious", name
+    assert not list(tmp_path.glob("*.d2coplan-tmp"))
 
 
 @pytest.mark.parametrize("umask", [0o022, 0o002, 0o077])

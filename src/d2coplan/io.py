@@ -1,10 +1,12 @@
 """Atomic file writes: nothing half-written is ever left under the final name.
 
-A write goes to a hidden temp file ``.<name>.<random>.tmp`` beside the target, then is renamed over
-it. The temp file is created with mode ``0o666`` less the user's umask, so outputs get the same
-permissions as any file the user creates (``tempfile.mkstemp`` would make them 0600). Temp files
-that an interrupted write left behind (a killed process cannot remove them) are removed by the next
-write into the same folder once they are older than :data:`ORPHAN_AGE_S`.
+A write goes to a hidden temp file ``.<name>.<12 hex>.d2coplan-tmp`` beside the target, then is
+renamed over it. The temp file is created with mode ``0o666`` less the user's umask, so outputs get
+the same permissions as any file the user creates (``tempfile.mkstemp`` would make them 0600). Temp
+files that an interrupted write left behind (a killed process cannot remove them) are removed by the
+next write into the same folder once they are older than :data:`ORPHAN_AGE_S`. Only names with the
+library's own ``.d2coplan-tmp`` suffix are ever removed: a user's ``.notes.md.draft_v2.tmp`` or an
+editor's or another program's temp file is never touched.
 """
 
 from __future__ import annotations
@@ -25,12 +27,15 @@ log = logging.getLogger(__name__)
 
 #: a temp file this old is an orphan of an interrupted write (a live write lasts well under a second)
 ORPHAN_AGE_S = 300.0
-#: names of the temp files written here (12 hex) and by ``tempfile.mkstemp`` (8 characters)
-_TMP_NAME = re.compile(r"^\..+\.[a-z0-9_]{8,12}\.tmp$")
+#: suffix of the temp files written here, a name no other program uses
+TMP_SUFFIX = ".d2coplan-tmp"
+#: names of the temp files written here, and only those: ``.<name>.<12 hex>.d2coplan-tmp``
+_TMP_NAME = re.compile(r"^\..+\.[0-9a-f]{12}" + re.escape(TMP_SUFFIX) + "$")
 
 
 def clean_orphans(folder: str | os.PathLike, max_age_s: float = ORPHAN_AGE_S) -> list[Path]:
-    """Remove temp files ``.<name>.<random>.tmp`` older than ``max_age_s`` from ``folder``; returns them."""
+    """Remove this library's temp files ``.<name>.<12 hex>.d2coplan-tmp`` older than ``max_age_s``
+    from ``folder``; returns them. No other file is touched."""
     removed: list[Path] = []
     now = time.time()
     try:
@@ -57,7 +62,7 @@ def _open_temp(path: Path, binary: bool) -> tuple[io.IOBase, Path]:
     clean_orphans(path.parent)
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
     for _ in range(100):
-        tmp = path.parent / f".{path.name}.{os.urandom(6).hex()}.tmp"
+        tmp = path.parent / f".{path.name}.{os.urandom(6).hex()}{TMP_SUFFIX}"
         try:
             fd = os.open(tmp, flags, 0o666)  # the kernel applies the umask, as for open(..., "w")
         except FileExistsError:
