@@ -14,6 +14,7 @@ import pytest
 import torch
 
 from conftest import TINY_TRAIN, TINY_WORLD
+from d2coplan.hydra_config import RUN_FILES
 from d2coplan.nn import (
     CheckpointError,
     D2CoPlan,
@@ -272,8 +273,40 @@ def test_the_train_command_refuses_a_missing_checkpoint_and_keeps_a_refused_runs
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert again.returncode != 0 and "cannot resume" in again.stderr
-    assert "world: saved" in again.stderr.split("cannot resume", 1)[1]
+    assert "world.comm_range: saved 12, now 15" in again.stderr.split("cannot resume", 1)[1]
     assert (run / ".hydra" / "config.yaml").read_text() == original
+
+
+def test_resume_diffs_the_whole_config_before_any_data_and_keeps_the_hydra_files(tmp_path):
+    """issue 24: a changed train.loss, ce_weight or seed was accepted (val loss 0.43 -> 1.68)."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "HYDRA_FULL_ERROR": "1"}
+    run = tmp_path / "run"
+    base = [sys.executable, "-m", "d2coplan.train", *TINY_WORLD, *TINY_TRAIN, "train.threads=1",
+            "train.logger=none", "train.loss=cross_entropy", f"hydra.run.dir={run}"]  # fmt: skip
+
+    def train(*extra: str) -> subprocess.CompletedProcess:
+        return subprocess.run([*base, *extra], cwd=ROOT, env=env, capture_output=True,
+                              text=True, timeout=300)  # fmt: skip
+
+    ok = train(f"data.cache_dir={tmp_path / 'cache'}")
+    assert ok.returncode == 0, ok.stderr[-2000:]
+    hydra_files = {f: (run / ".hydra" / f).read_bytes() for f in RUN_FILES}
+    fresh_cache = tmp_path / "other_cache"  # a refused run must generate nothing here
+    for change, named in [
+        (["train.loss=regret"], ["train.loss: saved 'cross_entropy', now 'regret'"]),
+        (["train.ce_weight=0.5", "seed=3"], ["train.ce_weight: saved 0.2, now 0.5",
+                                             "seed: saved 0, now 3"]),
+    ]:  # fmt: skip
+        bad = train("train.resume=true", f"data.cache_dir={fresh_cache}", *change)
+        assert bad.returncode != 0, change
+        reason = bad.stderr.split("cannot resume", 1)[1]
+        assert all(n in reason for n in named), reason[:1000]
+        assert "may change only" in reason
+        assert not fresh_cache.exists() or not any(fresh_cache.rglob("*.pt")), "data was made"
+        assert {f: (run / ".hydra" / f).read_bytes() for f in RUN_FILES} == hydra_files
+    longer = train("train.resume=true", "train.epochs=2", f"data.cache_dir={tmp_path / 'cache'}")
+    assert longer.returncode == 0, longer.stderr[-2000:]
+    assert json.loads((run / "metrics.json").read_text())["scale"]["epochs_this_run"] == 1
 
 
 # ----------------------------------------------------------------------------- env actions

@@ -19,8 +19,10 @@ from omegaconf import DictConfig
 from . import distributed
 from .configs import config_dir, register_configs
 from .hydra_config import (
+    TRAIN_RESUME_MAY_CHANGE,
     check_checkpoint,
     check_planner,
+    check_resume_config,
     keep_first_config,
     load,
     restore_first_config,
@@ -41,7 +43,12 @@ def main(cfg: DictConfig) -> float:
     check_planner(run, learned=True)
     check_checkpoint(run)
     out = Path(HydraConfig.get().runtime.output_dir)
-    first = keep_first_config(out, resume=run.train.resume) if distributed.env_rank() == 0 else None
+    main_rank = distributed.env_rank() == 0
+    # before any data is made: a resume may change only how long / where it runs and logs
+    check_resume_config(
+        out, cfg, run.train.resume, TRAIN_RESUME_MAY_CHANGE, last="last.pt", write=main_rank
+    )
+    first = keep_first_config(out, resume=run.train.resume) if main_rank else None
     try:
         if run.mapper.name == "oracle":
             world = world_of(run.world)
