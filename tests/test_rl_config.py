@@ -33,3 +33,45 @@ def test_closed_loop_preset_selects_the_experiment(hydra_conf):
     assert cfg.evaluate.kind == "closed_loop" and list(cfg.evaluate.steps) == [5]
     with pytest.raises(Exception, match="episods"):
         compose(["experiment=closed_loop", "evaluate.episods=3"])
+
+
+@pytest.mark.parametrize(
+    ("override", "pattern"),
+    [
+        ("ppo.lr=inf", r"ppo\.lr=inf is out of range; allowed: finite and >= 0"),
+        ("ppo.critic_lr=inf", r"ppo\.critic_lr=inf is out of range; allowed: finite and > 0"),
+        ("ppo.max_grad_norm=nan", r"ppo\.max_grad_norm=nan .*allowed: finite and > 0"),
+        ("ppo.max_grad_norm=-1", r"ppo\.max_grad_norm=-1\.0 .*allowed: finite and > 0"),
+        ("ppo.entropy=nan", r"ppo\.entropy=nan .*allowed: finite and >= 0"),
+        ("ppo.entropy=-1", r"ppo\.entropy=-1\.0 .*allowed: finite and >= 0"),
+        ("ppo.reward_scale=-5", r"ppo\.reward_scale=-5\.0 .*allowed: finite and > 0, or 0"),
+        ("ppo.clip=nan", r"ppo\.clip=nan .*allowed: \(0, 1\)"),
+        ("ppo.critic_warmup=-1", r"ppo\.critic_warmup=-1 .*allowed: >= 0"),
+        ("stop_after=-3", r"stop_after=-3 is out of range; allowed: >= 1 or null"),
+        ("eval_episodes=-5", r"eval_episodes=-5 is out of range; allowed: >= 0"),
+        ("eval_curve_episodes=0", r"eval_curve_episodes=0 .*allowed: >= 1"),
+        ("eval_every=-1", r"eval_every=-1 .*allowed: >= 0"),
+        ("checkpoint_every=0", r"checkpoint_every=0 .*allowed: >= 1"),
+        ("threads=0", r"threads=0 .*allowed: >= 1 or null"),
+        ("seed=1099511627777", r"seed=1099511627777 .*allowed: \[-1099511627776, 1099511627776\]"),
+        ("logger=bogus", r"logger='bogus' is unknown; allowed: \['csv'"),
+        ("max_steps=0", r"max_steps=0 .*allowed: >= 1"),
+        ("n_robots=0", r"n_robots=0 .*allowed: >= 1"),
+        ("collector.num_envs=0", r"collector\.num_envs=0 .*allowed: >= 1"),
+        ("ppo.critic_warmup=60", r"ppo\.critic_warmup=60 with collector\.iterations=60: the actor"),
+    ],
+)
+def test_every_rl_value_that_cannot_train_is_refused_naming_key_value_and_range(
+    hydra_conf, override, pattern
+):
+    """issue 24: ppo.lr=inf saved non-finite weights; max_grad_norm=-1 flipped every gradient."""
+    with pytest.raises(Exception, match=pattern):
+        OmegaConf.to_object(compose(["checkpoint=x.pt", override], config_name="rl"))
+
+
+def test_scratch_with_a_checkpoint_is_refused_instead_of_ignoring_it(hydra_conf):
+    with pytest.raises(Exception, match=r"init=scratch .*checkpoint=/nonexistent\.pt would be"):
+        OmegaConf.to_object(
+            compose(["init=scratch", "checkpoint=/nonexistent.pt"], config_name="rl")
+        )
+    assert OmegaConf.to_object(compose(["init=scratch"], config_name="rl")).init == "scratch"

@@ -74,3 +74,28 @@ def test_resume_refuses_other_settings(tmp_path, one_thread):
     other = dataclasses.replace(cfg, resume=True, stop_after=None, reward="marginal")
     with pytest.raises(ValueError, match="reward"):
         train_rl(other, tmp_path / "run")
+
+
+def test_resume_with_another_imitation_checkpoint_or_without_last_pt_is_refused(
+    tmp_path, one_thread
+):
+    """issue 24: another checkpoint= was accepted on resume; no last.pt started fresh silently."""
+    import pytest
+
+    ck = tiny_checkpoint(tmp_path / "planner.pt")
+    other_ck = tiny_checkpoint(tmp_path / "other.pt", seed=1)
+    cfg = tiny_rl_config(ck, covered_once=False, stop_after=1)
+    with pytest.raises(FileNotFoundError, match=r"resume=true but .*last\.pt does not exist"):
+        train_rl(dataclasses.replace(cfg, resume=True), tmp_path / "empty")
+    assert not (tmp_path / "empty" / LAST).exists()
+    train_rl(cfg, tmp_path / "run")
+    before = (tmp_path / "run" / LAST).read_bytes()
+    moved = dataclasses.replace(cfg, resume=True, stop_after=None, checkpoint=str(other_ck))
+    with pytest.raises(ValueError, match=r"cannot resume.*checkpoint: saved '.*planner\.pt', now"):
+        train_rl(moved, tmp_path / "run")
+    lr = dataclasses.replace(cfg, resume=True, ppo=dataclasses.replace(cfg.ppo, clip=0.3))
+    with pytest.raises(ValueError, match=r"ppo\.clip: saved 0\.2, now 0\.3"):
+        train_rl(lr, tmp_path / "run")
+    assert (tmp_path / "run" / LAST).read_bytes() == before
+    done = train_rl(dataclasses.replace(cfg, resume=True, stop_after=None), tmp_path / "run")
+    assert done["iterations_done"] == 4

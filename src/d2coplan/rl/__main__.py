@@ -21,10 +21,11 @@ register_configs()
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="rl")
 def main(cfg: DictConfig) -> float:
     """Hydra entry point; returns the RL planner's mean greedy evaluation coverage."""
+    from ..hydra_config import RL_RESUME_MAY_CHANGE, check_resume_config
     from ..nn import flush_denormals
     from ..paths import resolve_path
     from .config import RLConfig
-    from .ppo import METRICS, train_rl
+    from .ppo import LAST, METRICS, train_rl
 
     flush_denormals()  # subnormal weights of trained models are slow on the CPU (d2coplan.nn.perf)
     run = OmegaConf.to_object(cfg)
@@ -35,6 +36,8 @@ def main(cfg: DictConfig) -> float:
     if run.dmp_checkpoint:
         run.dmp_checkpoint = str(resolve_path(run.dmp_checkpoint))
     out = Path(HydraConfig.get().runtime.output_dir)
+    # a refused resume leaves the run's .hydra/ files as they were
+    check_resume_config(out, cfg, run.resume, RL_RESUME_MAY_CHANGE, last=LAST)
     metrics = train_rl(run, out)
     ev = metrics.get("evaluation") or {}
     for name, v in ev.get("mean", {}).items():

@@ -1,7 +1,13 @@
-"""Typed config of ``python -m d2coplan.rl`` (the schema ``rl_schema`` of ``conf/rl.yaml``)."""
+"""Typed config of ``python -m d2coplan.rl`` (the schema ``rl_schema`` of ``conf/rl.yaml``).
+
+Every key is checked at construction, naming the key, its value and the allowed range, so a
+setting that cannot train (a non-finite learning rate, a negative clip norm, a run that never
+trains the actor) is refused before any work is done.
+"""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -9,6 +15,39 @@ from .actor import ALGORITHMS
 
 INITS = ("imitation", "scratch")
 REWARDS = ("team", "marginal")
+LOGGERS = ("csv", "tensorboard", "wandb", "none")
+SEED_LIMIT = 2**40
+"""``|seed| <= SEED_LIMIT`` keeps every per-iteration seed inside torch's range."""
+
+
+def _int(key: str, value: object, low: int, high: int | None = None, optional: bool = False):
+    """Raise naming ``key``, ``value`` and the range unless an int in ``[low, high]`` (or None)."""
+    if value is None and optional:
+        return
+    allowed = f">= {low}" if high is None else f"[{low}, {high}]"
+    allowed += " or null" if optional else ""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise TypeError(f"{key}={value!r} must be an integer; allowed: {allowed}")
+    if value < low or (high is not None and value > high):
+        raise ValueError(f"{key}={value} is out of range; allowed: {allowed}")
+
+
+def _real(key: str, value: object, test, allowed: str) -> None:
+    """Raise naming ``key``, ``value`` and ``allowed`` unless a finite number with ``test(v)``."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise TypeError(f"{key}={value!r} must be a number; allowed: {allowed}")
+    if not (math.isfinite(float(value)) and test(float(value))):
+        raise ValueError(f"{key}={value} is out of range; allowed: {allowed}")
+
+
+def _bool(key: str, value: object) -> None:
+    if not isinstance(value, bool):
+        raise TypeError(f"{key}={value!r} must be true or false")
+
+
+def _choice(key: str, value: object, allowed: tuple[str, ...]) -> None:
+    if value not in allowed:
+        raise ValueError(f"{key}={value!r} is unknown; allowed: {list(allowed)}")
 
 
 @dataclass
@@ -20,8 +59,7 @@ class CollectorConfig:
 
     def __post_init__(self) -> None:
         for name in ("num_envs", "iterations"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"collector.{name}={getattr(self, name)} is out of range; >= 1")
+            _int(f"collector.{name}", getattr(self, name), 1)
 
 
 @dataclass
@@ -42,14 +80,19 @@ class PPOConfig:
     normalize_advantage: bool = True  # ClipPPOLoss normalize_advantage
 
     def __post_init__(self) -> None:
-        if self.epochs < 1 or self.minibatch < 1:
-            raise ValueError("ppo.epochs and ppo.minibatch must be >= 1")
-        if not 0 < self.clip < 1:
-            raise ValueError(f"ppo.clip={self.clip} is out of range; allowed: (0, 1)")
-        if not (0 < self.gamma <= 1 and 0 <= self.lmbda <= 1):
-            raise ValueError(f"ppo.gamma={self.gamma}, ppo.lmbda={self.lmbda}: need (0,1], [0,1]")
-        if not (self.lr >= 0 and self.critic_lr > 0):
-            raise ValueError(f"ppo.lr={self.lr}, ppo.critic_lr={self.critic_lr} must be >= 0, > 0")
+        _int("ppo.epochs", self.epochs, 1)
+        _int("ppo.minibatch", self.minibatch, 1)
+        _real("ppo.clip", self.clip, lambda v: 0 < v < 1, "(0, 1)")
+        _real("ppo.entropy", self.entropy, lambda v: v >= 0, "finite and >= 0")
+        _real("ppo.gamma", self.gamma, lambda v: 0 < v <= 1, "(0, 1]")
+        _real("ppo.lmbda", self.lmbda, lambda v: 0 <= v <= 1, "[0, 1]")
+        _real("ppo.lr", self.lr, lambda v: v >= 0, "finite and >= 0")
+        _real("ppo.critic_lr", self.critic_lr, lambda v: v > 0, "finite and > 0")
+        _real("ppo.max_grad_norm", self.max_grad_norm, lambda v: v > 0, "finite and > 0")
+        _int("ppo.critic_warmup", self.critic_warmup, 0)
+        _real("ppo.reward_scale", self.reward_scale, lambda v: v >= 0,
+              "finite and > 0, or 0 for 1 / (n_robots * world.step)")  # fmt: skip
+        _bool("ppo.normalize_advantage", self.normalize_advantage)
 
 
 @dataclass
@@ -81,16 +124,36 @@ class RLConfig:
     threads: int | None = 2  # torch intra-op threads (None: torch's default)
 
     def __post_init__(self) -> None:
-        if self.algorithm not in ALGORITHMS:
-            raise ValueError(f"algorithm={self.algorithm!r} is unknown; allowed: {ALGORITHMS}")
-        if self.reward not in REWARDS:
-            raise ValueError(f"reward={self.reward!r} is unknown; allowed: {REWARDS}")
-        if self.init not in INITS:
-            raise ValueError(f"init={self.init!r} is unknown; allowed: {INITS}")
+        _choice("algorithm", self.algorithm, tuple(ALGORITHMS))
+        _choice("reward", self.reward, REWARDS)
+        _choice("init", self.init, INITS)
+        _choice("logger", self.logger, LOGGERS)
         if self.init == "imitation" and not self.checkpoint:
             raise ValueError(
                 "init=imitation needs checkpoint=PATH (a planner.pt of python -m d2coplan.train); "
                 "or init=scratch"
             )
-        if self.max_steps < 1 or self.n_robots < 1:
-            raise ValueError("max_steps and n_robots must be >= 1")
+        if self.init == "scratch" and self.checkpoint:
+            raise ValueError(
+                f"init=scratch starts from random weights, so checkpoint={self.checkpoint} would be "
+                "ignored; allowed: checkpoint=null with init=scratch, or init=imitation"
+            )
+        for key in ("covered_once", "train_dmp", "progress", "resume"):
+            _bool(key, getattr(self, key))
+        _int("max_steps", self.max_steps, 1)
+        _int("n_robots", self.n_robots, 1)
+        _int("eval_episodes", self.eval_episodes, 0)  # 0: no final evaluation
+        _int("eval_every", self.eval_every, 0)
+        _int("eval_curve_episodes", self.eval_curve_episodes, 1)
+        _int("eval_seed", self.eval_seed, -SEED_LIMIT, SEED_LIMIT)
+        _int("checkpoint_every", self.checkpoint_every, 1)
+        _int("stop_after", self.stop_after, 1, optional=True)
+        _int("seed", self.seed, -SEED_LIMIT, SEED_LIMIT)
+        _int("threads", self.threads, 1, optional=True)
+        iters, warm = self.collector.iterations, self.ppo.critic_warmup
+        if warm >= iters:
+            raise ValueError(
+                f"ppo.critic_warmup={warm} with collector.iterations={iters}: the actor would never "
+                f"be trained (the RL planner would be the imitation one); allowed: "
+                f"ppo.critic_warmup < collector.iterations"
+            )

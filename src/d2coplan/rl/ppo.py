@@ -125,6 +125,37 @@ def _expand_done(data: Any) -> None:
     data.set(("next", "agents", "terminated"), done.clone())
 
 
+def config_record(cfg: RLConfig, world: WorldConfig) -> dict[str, Any]:
+    """The whole config as plain data, kept in ``last.pt`` so that a resume can be compared."""
+    d = dataclasses.asdict(cfg) if dataclasses.is_dataclass(cfg) else dict(cfg)
+    return {**d, "world": world.to_dict()}
+
+
+def resume_state(cfg: RLConfig, world: WorldConfig, last: Path) -> dict[str, Any] | None:
+    """``last.pt``'s state for ``resume=true`` (``None`` otherwise), refused before any work when
+    there is none or when a key outside ``RL_RESUME_MAY_CHANGE`` differs (another ``checkpoint=``,
+    ``ppo.lr``, ``seed``...), naming each with both values."""
+    from ..hydra_config import RL_RESUME_MAY_CHANGE, config_diff
+
+    if not cfg.resume:
+        return None
+    if not last.is_file():
+        raise FileNotFoundError(
+            f"resume=true but {last} does not exist: there is no run to continue; set "
+            "hydra.run.dir= to the run to resume, or resume=false to start a new one"
+        )
+    st = read_checkpoint(last, "rl_state")["state"]
+    if "config" in st:  # runs older than issue 24 keep only the context (compared below)
+        diff = config_diff(st["config"], config_record(cfg, world), RL_RESUME_MAY_CHANGE)
+        if diff:
+            raise ValueError(
+                f"cannot resume from {last}: the run was made with other settings "
+                f"({'; '.join(diff)}). A resume may change only {list(RL_RESUME_MAY_CHANGE)}; "
+                "resume with the original settings, or start a new run (another hydra.run.dir)"
+            )
+    return st
+
+
 def train_rl(cfg: RLConfig, out_dir: str | Path) -> dict[str, Any]:
     """Run PPO fine-tuning; returns the metrics written to ``metrics.json``."""
     from torchrl.collectors import Collector
@@ -141,6 +172,7 @@ def train_rl(cfg: RLConfig, out_dir: str | Path) -> dict[str, Any]:
     if cfg.threads:
         torch.set_num_threads(int(cfg.threads))
     world = world_config(cfg.world)
+    saved = resume_state(cfg, world, out / LAST)  # before any work: refuse an impossible resume
     planner_file, dmp_file = imitation_files(
         cfg.checkpoint if cfg.init == "imitation" else None, cfg.dmp_checkpoint, world
     )
@@ -204,8 +236,8 @@ def train_rl(cfg: RLConfig, out_dir: str | Path) -> dict[str, Any]:
         "num_envs": cfg.collector.num_envs,
     }
     last = out / LAST
-    if cfg.resume and last.is_file():
-        st = read_checkpoint(last, "rl_state")["state"]
+    if saved is not None:
+        st = saved
         if st["context"] != context:
             diff = sorted(k for k in context if st["context"].get(k) != context[k])
             raise ValueError(f"cannot resume from {last}: settings differ ({diff})")
@@ -263,6 +295,11 @@ def train_rl(cfg: RLConfig, out_dir: str | Path) -> dict[str, Any]:
                     total = total + lv["loss_objective"]
                     if "loss_entropy" in lv.keys():  # noqa: SIM118 (a TensorDict)
                         total = total + lv["loss_entropy"]
+                if not torch.isfinite(total):  # before the step: last.pt keeps finite weights
+                    raise FloatingPointError(
+                        f"non-finite PPO loss at iteration {i + 1}; training stopped (last.pt "
+                        "keeps the last good iteration); lower ppo.lr / ppo.critic_lr"
+                    )
                 total.backward()
                 torch.nn.utils.clip_grad_norm_(loss.parameters(), p.max_grad_norm)
                 optim.step()
@@ -294,6 +331,7 @@ def train_rl(cfg: RLConfig, out_dir: str | Path) -> dict[str, Any]:
                 "iteration": i + 1,
                 "history": history,
                 "context": context,
+                "config": config_record(cfg, world),
             }
             write_checkpoint(last, "rl_state", state, extra={"iteration": i + 1})
     bar.close()
