@@ -43,7 +43,7 @@ def tiny_rl_config(checkpoint: Path, **kw):
         world=WORLD.to_dict(),
         n_robots=3,
         max_steps=3,
-        checkpoint=str(checkpoint),
+        checkpoint=None if checkpoint is None else str(checkpoint),
         collector=CollectorConfig(num_envs=2, iterations=4),
         ppo=PPOConfig(epochs=1, minibatch=3, critic_warmup=1, lr=1e-3),
         eval_every=0,

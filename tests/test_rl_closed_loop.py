@@ -92,3 +92,53 @@ def test_final_evaluation_states_the_ceiling_of_covered_once(tmp_path, one_threa
     assert ev["ceiling"]["targets"] == pytest.approx(total)
     assert all(v <= total for v in ev["mean"].values())
     assert ev["ceiling"]["ratio"] == pytest.approx(100 * total / ev["mean"]["expert"])
+
+
+def _bench(tmp_path, planner_ck=None, **evaluate):
+    """A tiny closed-loop config (2 episodes x 1 setting) with ``evaluate`` overrides."""
+    ev = {"episodes": 2, "n_robots": 3, "steps": [2], "moving": [False], "covered_once": [False],
+          "planners": ["random", "dg", "expert"], "n_boot": 10, **evaluate}  # fmt: skip
+    planner = {"checkpoint": None if planner_ck is None else str(planner_ck)}
+    return OmegaConf.create({"world": WORLD.to_dict(), "planner": planner, "evaluate": ev})
+
+
+def test_closed_loop_refuses_what_it_cannot_run_before_any_setting(tmp_path, one_thread, capsys):
+    """issue 24: an RL checkpoint of another world ran with exit 0; requested planners without a
+    checkpoint were dropped silently; a bad dmp_checkpoint failed after the static settings;
+    reference=bogus was accepted; moving=[] ended in a matplotlib error."""
+    import dataclasses
+
+    from d2coplan.rl.ppo import PLANNER, train_rl
+
+    ck = tiny_checkpoint(tmp_path / "planner.pt")
+    other = dataclasses.replace(WORLD, comm_range=10.0)  # step 8 / sensing 3 / comm 10
+    cfg = tiny_rl_config(None, init="scratch", world=other.to_dict())
+    train_rl(dataclasses.replace(cfg, collector=dataclasses.replace(cfg.collector, iterations=2)),
+             tmp_path / "rl_other")  # fmt: skip
+    bad_dmp = tmp_path / "dmp.pt"
+    bad_dmp.write_text("not a checkpoint")
+    everything = ["random", "dg", "expert", "imitation", "rl"]
+    for name, cfg, error, pattern in [
+        ("rl of another world", _bench(tmp_path, ck, planners=everything,
+         rl_checkpoint=str(tmp_path / "rl_other" / PLANNER)), ValueError,
+         r"rl_checkpoint .* was trained for another world \(world\.comm_range: trained with 10\.0"),
+        ("no checkpoints", _bench(tmp_path, planners=everything), ValueError,
+         r"holds imitation but planner\.checkpoint is not set"),
+        ("rl alone", _bench(tmp_path, planners=["rl"], reference="rl"), ValueError,
+         r"holds rl but evaluate\.rl_checkpoint is not set"),
+        ("bad dmp", _bench(tmp_path, ck, planners=["expert", "imitation"], moving=[False, True],
+         dmp_checkpoint=str(bad_dmp)), Exception, r"dmp\.pt"),
+        ("missing dmp", _bench(tmp_path, dmp_checkpoint=str(tmp_path / "nope.pt")),
+         FileNotFoundError, r"evaluate\.dmp_checkpoint=.*nope\.pt does not exist"),
+        ("reference", _bench(tmp_path, reference="bogus"), ValueError,
+         r"evaluate\.reference='bogus' is unknown; allowed: \['random'"),
+        ("moving", _bench(tmp_path, moving=[]), ValueError,
+         r"evaluate\.moving=\[\] leaves nothing to run"),
+    ]:  # fmt: skip
+        capsys.readouterr()
+        with pytest.raises(error, match=pattern):
+            run(cfg, tmp_path / name)
+        assert "T=2" not in capsys.readouterr().out, f"{name}: a setting ran before the refusal"
+        assert not (tmp_path / name).exists(), name
+    out = run(_bench(tmp_path), tmp_path / "ok")  # the baselines alone still run
+    assert set(out["results"][0]["mean"]) == {"random", "dg", "expert"}

@@ -58,6 +58,25 @@ class ClosedLoopOptions:
             raise ValueError(f"unknown planner(s) {bad}; allowed: {list(PLANNERS)}")
         if self.episodes < 2 or not self.steps or min(self.steps) < 1:
             raise ValueError("evaluate.episodes must be >= 2 and evaluate.steps >= 1")
+        for key in ("planners", "moving", "covered_once"):
+            if not getattr(self, key):
+                raise ValueError(
+                    f"evaluate.{key}=[] leaves nothing to run; allowed: a non-empty list "
+                    f"(default {getattr(ClosedLoopOptions(), key)})"
+                )
+        if self.reference not in PLANNERS:
+            raise ValueError(
+                f"evaluate.reference={self.reference!r} is unknown; allowed: {list(PLANNERS)}"
+            )
+        if self.reference not in self.planners:
+            raise ValueError(
+                f"evaluate.reference={self.reference!r} is not among evaluate.planners="
+                f"{self.planners}; allowed: one of {self.planners}"
+            )
+        if self.n_robots < 1 or self.n_boot < 1:
+            raise ValueError(
+                f"evaluate.n_robots={self.n_robots}, evaluate.n_boot={self.n_boot}; allowed: >= 1"
+            )
 
 
 @torch.no_grad()
@@ -171,14 +190,56 @@ def _learned(cfg: Any, world: WorldConfig, opts: ClosedLoopOptions, cov: bool) -
     return out
 
 
+def check_learned(cfg: Any, world: WorldConfig, opts: ClosedLoopOptions) -> None:
+    """Refuse, before any setting runs, a requested learned planner without its checkpoint, a file
+    that is missing or damaged, and a checkpoint trained for another world (RL and DMP included)."""
+    from ..planners import check_world
+    from ..regimes.run import load_dmp
+    from ..rl.ppo import load_imitation, load_rl_planner
+
+    path = getattr(getattr(cfg, "planner", None), "checkpoint", None)  # typed Config or mapping
+    files = {"planner.checkpoint": path, "evaluate.rl_checkpoint": opts.rl_checkpoint}
+    files["evaluate.dmp_checkpoint"] = opts.dmp_checkpoint
+    for key, f in files.items():
+        if f and (resolve_path(f) is None or not resolve_path(f).is_file()):
+            raise FileNotFoundError(f"{key}={f} does not exist (resolved: {resolve_path(f)})")
+    if "imitation" in opts.planners:
+        if not path:
+            raise ValueError(
+                "evaluate.planners holds imitation but planner.checkpoint is not set; set "
+                "planner.checkpoint=PATH (a planner.pt of python -m d2coplan.train) or drop "
+                f"imitation from evaluate.planners={opts.planners}"
+            )
+        load_imitation(resolve_path(path), world)  # refuses another world
+    if "rl" in opts.planners:
+        if not opts.rl_checkpoint:
+            raise ValueError(
+                "evaluate.planners holds rl but evaluate.rl_checkpoint is not set; set "
+                "evaluate.rl_checkpoint=PATH (an rl_planner.pt of python -m d2coplan.rl) or drop "
+                f"rl from evaluate.planners={opts.planners}"
+            )
+        net, extra = load_rl_planner(resolve_path(opts.rl_checkpoint))
+        grid_free = bool(getattr(net.model, "grid_free", False))
+        source = f"evaluate.rl_checkpoint {opts.rl_checkpoint}"
+        check_world(extra.get("world", {}), world, source, grid_free)
+        if net.dmp is not None and True not in [bool(m) for m in opts.moving]:
+            raise ValueError(
+                f"{source} was fine-tuned behind a DMP, so it runs on moving targets only, and "
+                f"evaluate.moving={opts.moving}; allowed: a list holding true"
+            )
+    if opts.dmp_checkpoint:
+        load_dmp(resolve_path(opts.dmp_checkpoint))  # a damaged file fails here, not mid-run
+
+
 def run(cfg: Any, output_dir: str | Path) -> dict[str, Any]:
     """Every setting x planner on the same seeded episodes; table, JSON and plot."""
     from ..hydra_config import world_config
 
     output_dir = Path(output_dir)
-    output_dir.mkdir(parents=True, exist_ok=True)
     opts = closed_loop_options(cfg.evaluate)
     base = world_config(cfg.world)
+    check_learned(cfg, base, opts)  # before any setting runs
+    output_dir.mkdir(parents=True, exist_ok=True)
     results: list[dict[str, Any]] = []
     curves: dict[str, dict[str, list[float]]] = {}
     for moving in opts.moving:
