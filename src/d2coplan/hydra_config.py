@@ -313,6 +313,18 @@ def _first(hydra_dir: Any, name: str) -> Any:
     return hydra_dir / name.replace(".yaml", ".first.yaml")
 
 
+def restore_run_files(output_dir: Any) -> None:
+    """Put back the ``.hydra/`` files kept by :func:`check_resume_config` (after a refused start,
+    whose Hydra rewrote them), so the folder still describes the run that wrote it."""
+    import shutil
+    from pathlib import Path
+
+    hydra_dir = Path(output_dir) / ".hydra"
+    for name in RUN_FILES:
+        if _first(hydra_dir, name).is_file():
+            shutil.copyfile(_first(hydra_dir, name), hydra_dir / name)
+
+
 def check_resume_config(
     output_dir: Any,
     cfg: DictConfig,
@@ -330,7 +342,6 @@ def check_resume_config(
     ``.hydra/`` files back, so the folder still describes the run that wrote ``last``. An accepted
     resume becomes the kept config. ``write=False`` (DDP ranks other than 0) only checks.
     """
-    import shutil
     from pathlib import Path
 
     from .io import atomic_write_bytes
@@ -356,9 +367,7 @@ def check_resume_config(
     diff = config_diff(OmegaConf.load(kept), cfg, may_change)
     if diff:
         if write:
-            for name in RUN_FILES:
-                if _first(hydra_dir, name).is_file():
-                    shutil.copyfile(_first(hydra_dir, name), hydra_dir / name)
+            restore_run_files(out)
         raise ValueError(
             f"cannot resume the run in {out}: it was made with other settings "
             f"({'; '.join(diff)}). A resume may change only {list(may_change)}; resume with the "

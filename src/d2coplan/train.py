@@ -26,8 +26,10 @@ from .hydra_config import (
     keep_first_config,
     load,
     restore_first_config,
+    restore_run_files,
 )
 from .pipeline import METRICS_FILE, format_table, run_regime, train_planner, world_of
+from .runlock import RunDirLocked, run_lock
 
 register_configs()
 
@@ -44,6 +46,16 @@ def main(cfg: DictConfig) -> float:
     check_checkpoint(run)
     out = Path(HydraConfig.get().runtime.output_dir)
     main_rank = distributed.env_rank() == 0
+    try:
+        with run_lock(out, enabled=main_rank):  # one run directory, one writer (rank 0 holds it)
+            return _main(cfg, run, out, main_rank)
+    except RunDirLocked:
+        restore_run_files(out)  # our Hydra start rewrote the live run's .hydra/ files
+        raise
+
+
+def _main(cfg: DictConfig, run, out: Path, main_rank: bool) -> float:
+    """:func:`main` holding the run directory's lock."""
     # before any data is made: a resume may change only how long / where it runs and logs
     check_resume_config(
         out, cfg, run.train.resume, TRAIN_RESUME_MAY_CHANGE, last="last.pt", write=main_rank

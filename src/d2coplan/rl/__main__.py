@@ -21,9 +21,10 @@ register_configs()
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="rl")
 def main(cfg: DictConfig) -> float:
     """Hydra entry point; returns the RL planner's mean greedy evaluation coverage."""
-    from ..hydra_config import RL_RESUME_MAY_CHANGE, check_resume_config
+    from ..hydra_config import RL_RESUME_MAY_CHANGE, check_resume_config, restore_run_files
     from ..nn import flush_denormals
     from ..paths import resolve_path
+    from ..runlock import RunDirLocked, run_lock
     from .config import RLConfig
     from .ppo import LAST, METRICS, train_rl
 
@@ -36,9 +37,14 @@ def main(cfg: DictConfig) -> float:
     if run.dmp_checkpoint:
         run.dmp_checkpoint = str(resolve_path(run.dmp_checkpoint))
     out = Path(HydraConfig.get().runtime.output_dir)
-    # a refused resume leaves the run's .hydra/ files as they were
-    check_resume_config(out, cfg, run.resume, RL_RESUME_MAY_CHANGE, last=LAST)
-    metrics = train_rl(run, out)
+    try:
+        with run_lock(out):  # one run directory, one writer
+            # a refused resume leaves the run's .hydra/ files as they were
+            check_resume_config(out, cfg, run.resume, RL_RESUME_MAY_CHANGE, last=LAST)
+            metrics = train_rl(run, out)
+    except RunDirLocked:
+        restore_run_files(out)  # our Hydra start rewrote the live run's .hydra/ files
+        raise
     ev = metrics.get("evaluation") or {}
     for name, v in ev.get("mean", {}).items():
         print(f"{name}: {v:.1f} ({ev.get('ratio', {}).get(name, float('nan')):.1f} % of expert)")
