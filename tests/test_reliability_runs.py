@@ -66,3 +66,34 @@ def test_a_second_training_into_a_live_runs_directory_is_refused(tmp_path: Path)
     third = _train(run, cache, "train.resume=true", "train.epochs=2")  # its PID is dead: stale
     assert third.returncode == 0, third.stderr[-2000:]
     assert not (run / LOCK_FILE).exists()
+
+
+# --- config targets -------------------------------------------------------------------------------
+
+
+def test_a_mapper_target_of_the_standard_library_fails_without_importing_it(tmp_path: Path):
+    """issue 24: mapper._target_=this.Nothing imported ``this`` (printing its poem) and exited 0."""
+    proc = _train(tmp_path / "run", tmp_path / "cache", "mapper._target_=this.Nothing")
+    assert proc.returncode != 0
+    assert "mapper._target_='this.Nothing' names the standard library module 'this'" in proc.stderr
+    assert "Beautiful is better than ugly" not in proc.stdout + proc.stderr
+    assert not (tmp_path / "cache").exists()  # nothing was generated
+
+
+@pytest.mark.parametrize(
+    ("override", "pattern"),
+    [
+        ("regime._target_=os.system", r"regime\._target_='os\.system' names the standard library"),
+        ("mapper._target_=d2coplan.mappers.Nothing", r"is not what mapper=oracle is built from"),
+        ("mapper._target_=my_plugin.Nothing", r"module 'my_plugin' has no 'Nothing'"),
+    ],
+)
+def test_a_plugin_target_that_names_nothing_it_runs_is_refused(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, override: str, pattern: str
+):
+    from d2coplan.hydra_config import compose_config
+
+    (tmp_path / "my_plugin.py").write_text("X = 1\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(ValueError, match=pattern):
+        compose_config([override])

@@ -29,13 +29,44 @@ PLUGIN_GROUPS = ("mapper", "regime")
 
 def import_plugins(cfg: DictConfig) -> None:
     """Import the user's module named by a ``mapper``/``regime`` option's ``_target_`` so that it can
-    register itself (the config is the user's own; checkpoints never take this path)."""
+    register itself (the config is the user's own; checkpoints never take this path).
+
+    A target in the standard library (``this.Nothing``, ``os.system``) is refused before anything
+    is imported, and one whose module lacks the named object after the import is refused too.
+    """
     for group in PLUGIN_GROUPS:
         node = cfg.get(group)
         target = node.get("_target_") if isinstance(node, DictConfig) else None
-        module = str(target).rpartition(".")[0] if target else ""
-        if module and not module.startswith("d2coplan.") and module not in sys.modules:
+        module, _, attr = str(target).rpartition(".") if target else ("", "", "")
+        if not module or module.startswith("d2coplan."):
+            continue
+        top = module.partition(".")[0]
+        if top in sys.stdlib_module_names or top in sys.builtin_module_names:
+            raise ValueError(
+                f"{group}._target_={target!r} names the standard library module {top!r}; allowed: "
+                f"a {group} registered by the user's own module (examples/custom_{group})"
+            )
+        if module not in sys.modules:
             importlib.import_module(module)
+        if not hasattr(sys.modules[module], attr):
+            raise ValueError(f"{group}._target_={target!r}: module {module!r} has no {attr!r}")
+
+
+def _check_plugin_targets(obj: Config) -> None:
+    """Refuse a ``mapper``/``regime`` whose ``_target_`` is not the one its registered schema names
+    (a changed ``_target_`` used to be imported and then ignored: the option ran by its name)."""
+    for group in PLUGIN_GROUPS:
+        node = getattr(obj, group)
+        target = getattr(node, "_target_", None)
+        if target is None or not dataclasses.is_dataclass(node):
+            continue
+        default = next((f.default for f in dataclasses.fields(node) if f.name == "_target_"), None)
+        if isinstance(default, str) and default != "???" and target != default:
+            raise ValueError(
+                f"{group}._target_={target!r} is not what {group}={getattr(node, 'name', '?')} is "
+                f"built from; allowed: {default!r} (choose a {group} by name, {group}=<option>; "
+                f"a new one registers itself: examples/custom_{group})"
+            )
 
 
 def _typed_plugins(obj: Config) -> None:
@@ -66,6 +97,7 @@ def load(cfg: DictConfig) -> Config:
             f"expected the d2coplan config (conf/config.yaml), got {type(obj).__name__}"
         )
     _typed_plugins(obj)
+    _check_plugin_targets(obj)
     return obj
 
 
