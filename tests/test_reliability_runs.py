@@ -97,3 +97,49 @@ def test_a_plugin_target_that_names_nothing_it_runs_is_refused(
     monkeypatch.syspath_prepend(str(tmp_path))
     with pytest.raises(ValueError, match=pattern):
         compose_config([override])
+
+
+# --- the same bits under load --------------------------------------------------------------------
+
+#: the default planner (counts encoder, greedy layer) with 20 robots: a batch has ~900 edges, so the
+#: backward of ``lin_dst(x)[dst]`` has > 32 768 elements, where torch's CPU kernel goes parallel
+SAME_BITS = [*TINY_WORLD, "data.n_scenes=30", "data.n_robots=20", "data.fresh_per_epoch=null",
+             "train.epochs=1", "train.batch_size=8", "train.progress=false", "train.threads=2",
+             "train.loss=cross_entropy"]  # fmt: skip
+
+
+def _burner(seconds: float) -> subprocess.Popen:
+    """A process that keeps one core busy for ``seconds`` and then stops by itself."""
+    code = f"import time\nt = time.time()\nwhile time.time() - t < {seconds}: pass\n"
+    return subprocess.Popen([sys.executable, "-c", code])
+
+
+def test_same_seed_and_threads_give_the_same_bits_beside_a_cpu_burning_process(tmp_path: Path):
+    """issue 24: one seed gave 0.9564 on a quiet machine and 0.9565 on a loaded one. Root cause:
+    torch's parallel CPU kernel of index_put_(accumulate=True), the backward of x[index], adds in
+    an order that depends on thread scheduling; the entry points now use deterministic kernels."""
+    import torch
+
+    from d2coplan.nn import load_model
+
+    def train(name: str) -> tuple[dict, dict]:
+        run = tmp_path / name
+        cmd = [sys.executable, "-m", "d2coplan.train", *SAME_BITS, "train.logger=none",
+               f"data.cache_dir={tmp_path / 'cache'}", f"hydra.run.dir={run}"]  # fmt: skip
+        env = {k: v for k, v in ENV.items() if k != "OMP_NUM_THREADS"}
+        proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        model, _ = load_model(run / "planner.pt")
+        return json.loads((run / "metrics.json").read_text()), model.state_dict()
+
+    quiet, w_quiet = train("quiet")
+    burners = [_burner(120) for _ in range(3)]
+    try:
+        loaded, w_loaded = train("loaded")
+    finally:
+        for b in burners:
+            b.kill()
+            b.wait()
+    assert all(torch.equal(w_quiet[k], w_loaded[k]) for k in w_quiet), "weights differ"
+    for key in ("val_loss", "test_loss", "coverage_ratio_vs_expert", "final_train_loss"):
+        assert quiet[key] == loaded[key], key

@@ -37,8 +37,9 @@ def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="config")
 def main(cfg: DictConfig) -> None:
     """Hydra entry point."""
-    from .nn import flush_denormals, keep_freed_memory
+    from .nn import deterministic_kernels, flush_denormals, keep_freed_memory
 
+    deterministic_kernels()  # same seed and threads -> same bits under any load (d2coplan.nn.perf)
     keep_freed_memory()  # reuse freed activation pages (see d2coplan.nn.perf)
     flush_denormals()  # subnormal weights of trained models are slow on the CPU (d2coplan.nn.perf)
     output_dir = Path(HydraConfig.get().runtime.output_dir)

@@ -37,8 +37,9 @@ register_configs()
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="config")
 def main(cfg: DictConfig) -> float:
     """Hydra entry point; returns the best validation loss (what an Optuna sweep minimises)."""
-    from .nn import flush_denormals, keep_freed_memory
+    from .nn import deterministic_kernels, flush_denormals, keep_freed_memory
 
+    deterministic_kernels()  # same seed and threads -> same bits under any load (d2coplan.nn.perf)
     keep_freed_memory()  # reuse freed activation pages: ~1.6x faster CPU steps (benchmarks/train_step.py)
     flush_denormals()  # subnormal weights late in training: ~2.6x slower steps (benchmarks/denormals.py)
     run = load(cfg)

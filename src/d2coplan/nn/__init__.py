@@ -17,7 +17,7 @@ from .greedy_conv import GreedyConv
 from .head import ActionHead
 from .model import D2CoPlan
 from .offset_conv import OffsetConv
-from .perf import flush_denormals, keep_freed_memory
+from .perf import deterministic_kernels, flush_denormals, keep_freed_memory
 from .specs import UnsafeTargetError, from_spec, register, resolve_target, to_spec
 
 __all__ = [
@@ -50,6 +50,7 @@ __all__ = [
     "crop_boxes",
     "dropout",
     "graph_filter_dense",
+    "deterministic_kernels",
     "flush_denormals",
     "keep_freed_memory",
     "load_model",

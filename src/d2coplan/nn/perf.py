@@ -1,10 +1,11 @@
-"""CPU speed switches that are not part of any module: keep freed memory in the heap, and flush
-subnormal floats to zero."""
+"""CPU switches that are not part of any module: keep freed memory in the heap, flush subnormal
+floats to zero, and use torch's deterministic kernels (same seed, same bits under any load)."""
 
 from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import os
 import sys
 
 import torch
@@ -42,3 +43,24 @@ def flush_denormals(enable: bool = True) -> bool:
     call it from an entry point.
     """
     return bool(torch.set_flush_denormal(bool(enable)))
+
+
+def deterministic_kernels(enable: bool = True) -> bool:
+    """Use torch's deterministic kernels, so that the same seed and thread count give the same
+    bits whatever the machine's load; True where it applied.
+
+    The backward of advanced indexing (``x[index]``: GreedyConv's ``lin_dst(x)[dst]``,
+    ``p[src]``...) is ``index_put_(accumulate=True)``. On the CPU, with two or more threads and at
+    least 32 768 elements, torch runs it as parallel atomic float additions: where two edges share
+    a node, the order of the additions, and so the rounding of the sum, depends on how the threads
+    happen to be scheduled, i.e. on the machine's load (0.9564 vs 0.9565 for one seed). In
+    deterministic mode that kernel is serial (no slowdown measurable on 2 cores). ``warn_only``:
+    an op that has no deterministic kernel (some CUDA ones) warns instead of failing. A
+    process-wide setting: call it from an entry point.
+    """
+    os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")  # deterministic cuBLAS (CUDA)
+    torch.use_deterministic_algorithms(bool(enable), warn_only=True)
+    # not needed for the same bits (nothing reads uninitialised memory), and it costs a fill per
+    # torch.empty
+    torch.utils.deterministic.fill_uninitialized_memory = False
+    return torch.are_deterministic_algorithms_enabled() == bool(enable)

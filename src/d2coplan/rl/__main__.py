@@ -22,12 +22,13 @@ register_configs()
 def main(cfg: DictConfig) -> float:
     """Hydra entry point; returns the RL planner's mean greedy evaluation coverage."""
     from ..hydra_config import RL_RESUME_MAY_CHANGE, check_resume_config, restore_run_files
-    from ..nn import flush_denormals
+    from ..nn import deterministic_kernels, flush_denormals
     from ..paths import resolve_path
     from ..runlock import RunDirLocked, run_lock
     from .config import RLConfig
     from .ppo import LAST, METRICS, train_rl
 
+    deterministic_kernels()  # same seed and threads -> same bits under any load (d2coplan.nn.perf)
     flush_denormals()  # subnormal weights of trained models are slow on the CPU (d2coplan.nn.perf)
     run = OmegaConf.to_object(cfg)
     if not isinstance(run, RLConfig):
