@@ -143,3 +143,14 @@ def test_same_seed_and_threads_give_the_same_bits_beside_a_cpu_burning_process(t
     assert all(torch.equal(w_quiet[k], w_loaded[k]) for k in w_quiet), "weights differ"
     for key in ("val_loss", "test_loss", "coverage_ratio_vs_expert", "final_train_loss"):
         assert quiet[key] == loaded[key], key
+
+
+def test_openmp_threads_sleep_instead_of_spinning_unless_the_user_says_otherwise():
+    """issue 20: under load 4-6 two spinning OpenMP threads made an epoch 3.3 s -> 102 s."""
+    code = "import d2coplan, os, torch; print(os.environ['OMP_WAIT_POLICY'])"
+    env = {k: v for k, v in ENV.items() if k != "OMP_WAIT_POLICY"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.stdout.strip() == "PASSIVE", out.stderr[-1000:]
+    env["OMP_WAIT_POLICY"] = "ACTIVE"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.stdout.strip() == "ACTIVE"
