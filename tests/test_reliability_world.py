@@ -143,3 +143,16 @@ def test_learned_planner_accepts_an_empty_batch() -> None:
     # and a non-empty batch still plans
     s = sample_scenes(SMALL, 2, 4, torch.Generator().manual_seed(1))
     assert planner(s).shape == (2, 4)
+
+
+def test_learned_planner_gives_empty_actions_for_scenes_without_robots() -> None:
+    """issue 24: zero robots failed with ``step must be nonzero``."""
+    torch.manual_seed(0)
+    model = D2CoPlan(grid=40, step=8, sensing_range=3, gnn_features=(16, 8))
+    planner = LearnedPlanner(model, SMALL)
+    s = sample_scenes(SMALL, 3, 4, torch.Generator().manual_seed(1))
+    none = Scenes(targets=s.targets, robots=s.robots[:, :0], batch_size=[3])
+    out = planner(none)
+    assert out.dtype == torch.long and out.shape == (3, 0)
+    assert planner.logits(none).shape == (3, 0, N_ACTIONS)
+    assert planner(s).shape == (3, 4)

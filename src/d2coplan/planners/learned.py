@@ -57,9 +57,9 @@ class LearnedPlanner:
         from ..data.batch import scenes_to_batch  # lazy: data imports the world only
 
         b, n = scenes.robots.shape[:2]
-        if b == 0:  # nothing to plan; the encoder cannot reshape an empty batch
+        if b == 0 or n == 0:  # nothing to plan; the encoder cannot reshape an empty batch
             check_scenes(self.world_config, scenes)
-            return torch.zeros(0, n, N_ACTIONS)
+            return torch.zeros(b, n, N_ACTIONS)
         self.model.eval()
         batch = scenes_to_batch(self.world_config, scenes.to("cpu")).to(self.device)
         return self.model(batch).view(b, n, -1).cpu()
