@@ -214,3 +214,66 @@ def test_mapper_training_under_torchrun_is_refused_before_any_work(
     with pytest.raises(ValueError, match="mapper=dmp trains in one process"):
         run_regime(run, tmp_path / "out")
     assert not (tmp_path / "out").exists()
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _rank_zero_alone(tmp_path: Path, join_timeout: str) -> tuple[subprocess.Popen, int]:
+    """Rank 0 of a 2-rank run whose rank 1 never starts."""
+    port = _free_port()
+    env = dict(os.environ, HYDRA_FULL_ERROR="1", OMP_NUM_THREADS="1", RANK="0", WORLD_SIZE="2",
+               LOCAL_RANK="0", MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port),
+               D2COPLAN_DDP_JOIN_TIMEOUT_S=join_timeout)  # fmt: skip
+    env.pop("TORCHELASTIC_USE_AGENT_STORE", None)
+    cmd = [sys.executable, "-m", "d2coplan.train", *TINY, f"data.cache_dir={tmp_path / 'cache'}",
+           f"hydra.run.dir={tmp_path / 'run'}"]  # fmt: skip
+    root = Path(__file__).resolve().parents[1]  # PYTHONPATH=src stays this checkout's
+    return subprocess.Popen(cmd, cwd=root, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True), port  # fmt: skip
+
+
+def test_a_missing_rank_fails_within_the_join_timeout_naming_it_and_ctrl_c_stops_it(tmp_path):
+    """issue 24: a DDP run with a missing rank hung silently for 60 minutes; SIGINT did not stop it."""
+    import signal
+    import socket
+    import time
+
+    proc, _ = _rank_zero_alone(tmp_path / "a", "3")
+    t0 = time.monotonic()
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode != 0
+    assert "rank 0 of world_size=2: rank(s) [1] did not join within 3 s" in err, err[-2000:]
+    assert time.monotonic() - t0 < 60
+    assert not (tmp_path / "a" / "cache").exists()  # before any data was made
+
+    proc, port = _rank_zero_alone(tmp_path / "b", "600")
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline:  # rank 0 is waiting once it hosts the store
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            time.sleep(0.2)
+        time.sleep(1.0)
+        t1 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=30)
+        assert proc.returncode != 0 and time.monotonic() - t1 < 15
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def test_the_join_timeout_is_checked(monkeypatch):
+    monkeypatch.setenv(distributed.JOIN_TIMEOUT_ENV, "soon")
+    with pytest.raises(ValueError, match=r"D2COPLAN_DDP_JOIN_TIMEOUT_S='soon' .*finite and > 0"):
+        distributed.join_timeout_s()
+    monkeypatch.setenv(distributed.JOIN_TIMEOUT_ENV, "2.5")
+    assert distributed.join_timeout_s() == 2.5

@@ -26,6 +26,63 @@ from torch import nn
 
 TIMEOUT = datetime.timedelta(minutes=60)
 """How long a rank waits at a collective (e.g. while rank 0 generates the dataset)."""
+JOIN_TIMEOUT_ENV = "D2COPLAN_DDP_JOIN_TIMEOUT_S"
+"""Environment variable: seconds every rank waits for all the others to join (default 300)."""
+JOIN_TIMEOUT_S = 300.0
+JOIN_POLL_S = 0.2
+"""How often a joining rank looks again (a Python loop, so Ctrl-C stops it at once)."""
+
+
+def join_timeout_s() -> float:
+    """``$D2COPLAN_DDP_JOIN_TIMEOUT_S`` (a finite number > 0), else :data:`JOIN_TIMEOUT_S`."""
+    import math
+
+    raw = os.environ.get(JOIN_TIMEOUT_ENV)
+    if raw is None or raw == "":
+        return JOIN_TIMEOUT_S
+    try:
+        value = float(raw)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{JOIN_TIMEOUT_ENV}={raw!r} is out of range; allowed: finite and > 0")
+    return value
+
+
+def _join_store(rank: int, world_size: int, timeout_s: float) -> Any:
+    """The rendezvous store of ``env://`` (torchrun's agent store, or one hosted by rank 0), once
+    every rank has checked in; ``RuntimeError`` naming the ranks missing after ``timeout_s``.
+
+    ``init_process_group`` alone would wait inside C++ for the whole collective timeout (an hour),
+    deaf to Ctrl-C; here the waiting is a Python loop with a deadline.
+    """
+    import time
+
+    host, port = os.environ.get("MASTER_ADDR", "127.0.0.1"), int(os.environ["MASTER_PORT"])
+    agent = os.environ.get("TORCHELASTIC_USE_AGENT_STORE", "").lower() == "true"
+    store = td.TCPStore(
+        host,
+        port,
+        world_size,
+        is_master=rank == 0 and not agent,
+        timeout=datetime.timedelta(seconds=timeout_s),
+        wait_for_workers=False,
+    )
+    prefix = f"d2coplan/join/{os.environ.get('TORCHELASTIC_RESTART_COUNT', '0')}/"
+    store.set(f"{prefix}{rank}", "1")
+    deadline = time.monotonic() + timeout_s
+    keys = [f"{prefix}{r}" for r in range(world_size)]
+    while True:
+        missing = [r for r, k in enumerate(keys) if not store.check([k])]
+        if not missing:
+            return store
+        if time.monotonic() > deadline:
+            raise RuntimeError(
+                f"rank {rank} of world_size={world_size}: rank(s) {missing} did not join within "
+                f"{timeout_s:g} s ({host}:{port}); start every rank (torchrun --nproc_per_node="
+                f"{world_size}), or raise {JOIN_TIMEOUT_ENV}"
+            )
+        time.sleep(JOIN_POLL_S)
 
 
 @dataclass(frozen=True)
@@ -105,12 +162,16 @@ def process_group(device: torch.device) -> Iterator[tuple[Dist, torch.device]]:
         return
     own = not td.is_initialized()
     if own:
+        rank, world_size = int(os.environ["RANK"]), int(os.environ["WORLD_SIZE"])
+        # a missing rank fails within the join timeout, naming it (not after an hour, silently)
+        store = _join_store(rank, world_size, join_timeout_s())
+        group = {"store": store, "rank": rank, "world_size": world_size, "timeout": TIMEOUT}
         if device.type == "cuda":
             local = int(os.environ.get("LOCAL_RANK", "0"))
             torch.cuda.set_device(local)
-            td.init_process_group("nccl", timeout=TIMEOUT, device_id=torch.device("cuda", local))
+            td.init_process_group("nccl", device_id=torch.device("cuda", local), **group)
         else:
-            td.init_process_group("gloo", timeout=TIMEOUT)
+            td.init_process_group("gloo", **group)
     dist = current()
     if device.type == "cuda":
         device = torch.device("cuda", dist.local_rank)
