@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -273,7 +274,8 @@ def test_the_train_command_refuses_a_missing_checkpoint_and_keeps_a_refused_runs
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert again.returncode != 0 and "cannot resume" in again.stderr
-    assert "world.comm_range: saved 12, now 15" in again.stderr.split("cannot resume", 1)[1]
+    reason = again.stderr.split("cannot resume", 1)[1]
+    assert re.search(r"world\.comm_range: saved 12(\.0)?, now 15(\.0)?", reason), reason[:500]
     assert (run / ".hydra" / "config.yaml").read_text() == original
 
 

@@ -154,3 +154,49 @@ def test_openmp_threads_sleep_instead_of_spinning_unless_the_user_says_otherwise
     env["OMP_WAIT_POLICY"] = "ACTIVE"
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert out.stdout.strip() == "ACTIVE"
+
+
+# --- sizes too big for the machine ---------------------------------------------------------------
+
+
+def test_sizes_too_big_for_the_machine_are_refused_naming_the_key_before_allocating(tmp_path):
+    """issue 24: world.grid=100000 and n_robots=10**6 failed in the allocator naming no key (the
+    dataset command grew to 5.3 GB first); a forged gnn_features=[50000, 50000] allocated 10 GB."""
+    import json as _json
+
+    import torch
+
+    from d2coplan.data import load_or_generate
+    from d2coplan.memory import TooBigError, check_generation
+    from d2coplan.nn import D2CoPlan, save_checkpoint
+    from d2coplan.nn.checkpoint import load_model, read_checkpoint, write_checkpoint
+    from d2coplan.world import WorldConfig
+
+    huge = WorldConfig(grid=100_000, sensing_range=3, step=8, comm_range=10.0)
+    with pytest.raises(TooBigError, match=r"world\.grid=100000 is too big for this machine"):
+        load_or_generate(huge, 10, 5, cache_dir=tmp_path / "c1", progress=False)
+    small = WorldConfig(grid=40, sensing_range=3, step=8, comm_range=10.0)
+    with pytest.raises(TooBigError, match=r"n_robots=1000000 is too big .*allowed here: n_robots"):
+        load_or_generate(small, 4000, 10**6, chunk=2000, cache_dir=tmp_path / "c2", progress=False)
+    assert not (tmp_path / "c1").exists() and not (tmp_path / "c2").exists()
+    paper_scale = WorldConfig(grid=2200, sensing_range=6, step=20, comm_range=20.0)
+    check_generation(paper_scale, 1, 10_000, chunk=1)  # N = 10 000 on G = 2 200 still works
+
+    proc = subprocess.run(
+        [sys.executable, "-m", "d2coplan.data", "world.grid=100000", "n_scenes=10",
+         f"cache_dir={tmp_path / 'c3'}"],
+        cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode != 0 and "world.grid=100000 is too big" in proc.stderr
+    assert not (tmp_path / "c3").exists()
+
+    torch.manual_seed(0)
+    model = D2CoPlan(grid=40, step=8, sensing_range=3, gnn_features=(16, 8))
+    good = save_checkpoint(tmp_path / "planner.pt", model, extra={"world": small.to_dict()})
+    ck = read_checkpoint(good, "planner")
+    spec = _json.loads(_json.dumps(ck["spec"]))
+    spec["gnn_features"] = [50000, 50000]
+    forged = write_checkpoint(tmp_path / "forged.pt", "planner", ck["state"], spec, ck["extra"])
+    with pytest.raises(TooBigError, match=r"gnn_features of the spec .*\[50000, 50000\] needs at"):
+        load_model(forged)
+    load_model(good)  # a true spec still loads

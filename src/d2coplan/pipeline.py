@@ -61,7 +61,10 @@ def build_model(planner: Any, world: WorldConfig) -> D2CoPlan:
     The config is the user's own, so the modules its targets name are trusted for this build
     (each target is still checked against its kind's base class before it is called).
     """
+    from .memory import check_widths
+
     gnn = planner.gnn
+    check_widths(gnn.features, "planner.gnn.features")  # before allocating the layers
     parts = {
         "encoder": _spec(planner.encoder),
         "head": _spec(planner.head),

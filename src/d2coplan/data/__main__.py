@@ -9,6 +9,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from ..configs import config_dir, register_configs
+from ..memory import check_generation
 from ..world import WorldConfig
 from .cache import check_cache_dir, check_sizes
 from .dataset import load_or_generate
@@ -34,6 +35,9 @@ def main(cfg: DictConfig) -> str:
     if cfg.cache_dir is None:
         raise ValueError("cache_dir=null: this command writes a dataset file; give it a folder")
     world = WorldConfig.from_dict(OmegaConf.to_container(cfg.world, resolve=True))
+    check_generation(
+        world, sizes["n_scenes"], sizes["n_robots"], sizes["chunk"]
+    )  # before any folder
     check_cache_dir(cfg.cache_dir)
     t0 = time.perf_counter()
     ds, path, hit = load_or_generate(

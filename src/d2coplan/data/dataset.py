@@ -12,6 +12,7 @@ import numpy as np
 import torch
 from torch_geometric.data import Batch
 
+from ..memory import check_generation
 from ..world import N_ACTIONS, Scenes, WorldConfig, sample_scenes
 from .batch import scenes_to_batch
 from .cache import check_sizes, digest_key, generate_chunks, load_or_build
@@ -174,6 +175,7 @@ def generate(
         raise ValueError("parts_dir keeps Expert-labelled chunks; it cannot be used with a labeler")
     if gains and (labeler is not None or parts_dir is not None):
         raise ValueError("gains=True labels with the Expert in memory: no labeler, no parts_dir")
+    check_generation(config, n_scenes, n_robots, chunk, workers)  # before allocating anything
     labeler = labeler or Expert(config)  # with gains=True always this Expert (checked above)
 
     def make(m: int, g: torch.Generator) -> tuple[torch.Tensor, ...]:
@@ -226,6 +228,7 @@ def load_or_generate(
     memory.
     """
     check_sizes(n_scenes, n_robots, seed, chunk)
+    check_generation(config, n_scenes, n_robots, chunk)  # before any folder or allocation
     key = cache_key(config, n_scenes, n_robots, seed, chunk)
     meta = {"world": config.to_dict(), "n_scenes": n_scenes, "n_robots": n_robots, "seed": seed}
 

@@ -113,6 +113,19 @@ def load_state_dict_checked(model: nn.Module, state_dict: dict, source: str = "c
     model.load_state_dict(state_dict, strict=True)
 
 
+def _check_spec_widths(spec: Any, state: Any, path: Any) -> None:
+    """Refuse a spec whose graph-layer widths its own weights (or this machine) cannot hold."""
+    from ..memory import check_widths
+
+    feats = spec.get("gnn_features") if isinstance(spec, dict) else None
+    if not isinstance(feats, list | tuple) or not all(
+        isinstance(f, int) and not isinstance(f, bool) for f in feats
+    ):
+        return  # from_spec names what is wrong with it
+    have = sum(t.numel() for t in state.values()) if isinstance(state, dict) else None
+    check_widths(feats, f"gnn_features of the spec in checkpoint {path}", have=have)
+
+
 def load_model(
     path: str | os.PathLike,
     map_location: str | torch.device = "cpu",
@@ -124,6 +137,7 @@ def load_model(
     checkpoint's spec may use; nothing else outside the library and PyG's convs is ever imported.
     """
     ck = read_checkpoint(path, "planner", map_location)
+    _check_spec_widths(ck["spec"], ck["state"], path)  # before the spec's layers are allocated
     model = D2CoPlan.from_spec(ck["spec"], trusted_modules=trusted_modules)
     load_state_dict_checked(model, ck["state"], source=f"checkpoint {path}")
     return model.eval(), ck["extra"]
