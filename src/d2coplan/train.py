@@ -46,6 +46,7 @@ def main(cfg: DictConfig) -> float:
     check_planner(run, learned=True)
     check_checkpoint(run)
     out = Path(HydraConfig.get().runtime.output_dir)
+    distributed.from_submitit()  # a submitit task learns its rank here (torchrun's is in the env)
     main_rank = distributed.env_rank() == 0
     try:
         with run_lock(out, enabled=main_rank):  # one run directory, one writer (rank 0 holds it)
