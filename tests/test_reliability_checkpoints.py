@@ -15,7 +15,6 @@ import pytest
 import torch
 
 from conftest import TINY_TRAIN, TINY_WORLD
-from d2coplan.hydra_config import RUN_FILES
 from d2coplan.nn import (
     CheckpointError,
     D2CoPlan,
@@ -26,6 +25,7 @@ from d2coplan.nn import (
     write_checkpoint,
 )
 from d2coplan.planners import LearnedPlanner
+from d2coplan.run_config import RUN_FILES
 from d2coplan.world import WorldConfig
 
 ROOT = Path(__file__).resolve().parents[1]

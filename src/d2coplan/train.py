@@ -19,16 +19,14 @@ from omegaconf import DictConfig
 from . import distributed
 from .configs import config_dir, register_configs
 from .hydra_config import (
-    TRAIN_RESUME_MAY_CHANGE,
     check_checkpoint,
     check_planner,
-    check_resume_config,
     keep_first_config,
     load,
     restore_first_config,
-    restore_run_files,
 )
 from .pipeline import METRICS_FILE, format_table, run_regime, train_planner, world_of
+from .run_config import TRAIN_RESUME_MAY_CHANGE, check_resume_config, restore_run_files
 from .runlock import RunDirLocked, run_lock
 
 register_configs()

@@ -21,9 +21,9 @@ register_configs()
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="rl")
 def main(cfg: DictConfig) -> float:
     """Hydra entry point; returns the RL planner's mean greedy evaluation coverage."""
-    from ..hydra_config import RL_RESUME_MAY_CHANGE, check_resume_config, restore_run_files
     from ..nn import deterministic_kernels, flush_denormals
     from ..paths import resolve_path
+    from ..run_config import RL_RESUME_MAY_CHANGE, check_resume_config, restore_run_files
     from ..runlock import RunDirLocked, run_lock
     from .config import RLConfig
     from .ppo import LAST, METRICS, train_rl

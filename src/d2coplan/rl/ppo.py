@@ -135,7 +135,7 @@ def resume_state(cfg: RLConfig, world: WorldConfig, last: Path) -> dict[str, Any
     """``last.pt``'s state for ``resume=true`` (``None`` otherwise), refused before any work when
     there is none or when a key outside ``RL_RESUME_MAY_CHANGE`` differs (another ``checkpoint=``,
     ``ppo.lr``, ``seed``...), naming each with both values."""
-    from ..hydra_config import RL_RESUME_MAY_CHANGE, config_diff
+    from ..run_config import RL_RESUME_MAY_CHANGE, config_diff
 
     if not cfg.resume:
         return None
