@@ -130,9 +130,15 @@ def test_no_library_module_imports_an_entry_point() -> None:
     assert found == {}, f"library modules import an entry point: {found}"
 
 
+ONE_FILE = {
+    "deploy/robot.py": "the robot runtime is one file that the export copies beside the programs"
+}
+"""Modules that must stay one file, with the reason."""
+
+
 def test_no_module_is_much_over_350_lines() -> None:
     sizes = {rel: len((SRC / rel).read_text().splitlines()) for rel in _modules()}
-    big = {rel: n for rel, n in sizes.items() if n > MAX_LINES}
+    big = {rel: n for rel, n in sizes.items() if n > MAX_LINES and rel not in ONE_FILE}
     assert big == {}, f"modules over {MAX_LINES} lines (split them): {big}"
 
 

@@ -89,14 +89,15 @@ PLANNER_CLASSES = {"Expert", "DecentralizedGreedy", "RandomPlanner", "LearnedPla
 
 def test_every_experiment_builds_its_planners_through_make_planner() -> None:
     """Outside ``planners/`` (and ``data/``, which labels scenes with the Expert's own engine
-    options) no module constructs a planner class itself: experiments, scoring, RL and the env
+    options, and ``deploy/``, whose team check wraps the network it has just exported) no module
+    constructs a planner class itself: experiments, scoring, RL and the env
     helpers all go through :func:`make_planner`, so a registered planner works everywhere."""
     from test_layers import SRC
 
     direct = []
     for f in sorted(SRC.rglob("*.py")):
         rel = f.relative_to(SRC).as_posix()
-        if rel.startswith(("planners/", "data/")):
+        if rel.startswith(("planners/", "data/", "deploy/")):
             continue
         for node in ast.walk(ast.parse(f.read_text())):
             if isinstance(node, ast.Call):

@@ -20,7 +20,7 @@ from . import experiments
 from .configs import config_dir, register_configs
 from .hydra_config import exit_on_bad_overrides, load
 from .io import atomic_write_json
-from .nn import flush_denormals, keep_freed_memory
+from .nn import deterministic_kernels, flush_denormals, keep_freed_memory
 
 register_configs()
 
@@ -40,6 +40,7 @@ def run(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
 def main(cfg: DictConfig) -> None:
     """Hydra entry point."""
 
+    deterministic_kernels()  # same seed and threads -> same bits under any load (d2coplan.nn.perf)
     keep_freed_memory()  # reuse freed activation pages (see d2coplan.nn.perf)
     flush_denormals()  # subnormal weights of trained models are slow on the CPU (d2coplan.nn.perf)
     output_dir = Path(HydraConfig.get().runtime.output_dir)

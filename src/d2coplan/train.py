@@ -22,6 +22,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from . import distributed
+from .config.run_files import check_resume_config, restore_run_files
 from .configs import config_dir, register_configs
 from .evaluation import format_table
 from .experiments.closed_loop import train_line
@@ -34,8 +35,11 @@ from .hydra_config import (
     restore_first_config,
 )
 from .mappers import MAPPERS
-from .nn import flush_denormals, keep_freed_memory
+from .nn import deterministic_kernels, flush_denormals, keep_freed_memory
+from .paths import LAST_FILE
 from .pipeline import METRICS_FILE, run_regime, train_planner, world_of, write_metrics
+from .run_config import TRAIN_RESUME_MAY_CHANGE
+from .runlock import RunDirLocked, run_lock
 
 register_configs()
 
@@ -44,13 +48,30 @@ register_configs()
 def main(cfg: DictConfig) -> float:
     """Hydra entry point; returns the best validation loss (what an Optuna sweep minimises)."""
 
+    deterministic_kernels()  # same seed and threads -> same bits under any load (d2coplan.nn.perf)
     keep_freed_memory()  # reuse freed activation pages: ~1.6x faster CPU steps (benchmarks/train_step.py)
     flush_denormals()  # subnormal weights late in training: ~2.6x slower steps (benchmarks/denormals.py)
     run = load(cfg)
     check_planner(run, learned=True)
     check_checkpoint(run)
     out = Path(HydraConfig.get().runtime.output_dir)
-    first = keep_first_config(out, resume=run.train.resume) if distributed.env_rank() == 0 else None
+    distributed.from_submitit()  # a submitit task learns its rank here (torchrun's is in the env)
+    main_rank = distributed.env_rank() == 0
+    try:
+        with run_lock(out, enabled=main_rank):  # one run directory, one writer (rank 0 holds it)
+            return _main(cfg, run, out, main_rank)
+    except RunDirLocked:
+        restore_run_files(out)  # our Hydra start rewrote the live run's .hydra/ files
+        raise
+
+
+def _main(cfg: DictConfig, run, out: Path, main_rank: bool) -> float:
+    """:func:`main` holding the run directory's lock."""
+    # before any data is made: a resume may change only how long / where it runs and logs
+    check_resume_config(
+        out, cfg, run.train.resume, TRAIN_RESUME_MAY_CHANGE, last=LAST_FILE, write=main_rank
+    )
+    first = keep_first_config(out, resume=run.train.resume) if main_rank else None
     try:
         if not MAPPERS.lookup(str(run.mapper.name)).needs_regime:  # the Oracle: static training
             world = world_of(run.world)
@@ -64,7 +85,8 @@ def main(cfg: DictConfig) -> float:
             restore_first_config(out, first)  # the refused run leaves the original config
         raise
     if distributed.env_rank() == 0:
-        if run.mapper.name == "oracle" and run.train.closed_loop_episodes:
+        static = not MAPPERS.lookup(str(run.mapper.name)).needs_regime
+        if static and run.train.closed_loop_episodes:
             world = world_of(run.world)
             if world.moving:
                 print("closed loop: skipped (moving targets; see experiment=closed_loop)")

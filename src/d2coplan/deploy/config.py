@@ -5,8 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from omegaconf import MISSING
-
 #: Default padded neighbour count ``D`` (the paper world at N = 50 has at most ~15 neighbours).
 MAX_NEIGHBOURS = 32
 # The largest ``max_neighbours`` accepted (MAX_NEIGHBOURS_LIMIT = 4096): a robot's inbox holds
@@ -19,7 +17,7 @@ from .robot import FORMATS, MAX_NEIGHBOURS_LIMIT  # noqa: E402
 class ExportPlannerSchema:
     """``planner.*`` of the export: the trained planner to cut into per-robot programs."""
 
-    checkpoint: str = MISSING  # planner.pt of python -m d2coplan.train (or a run dir holding it)
+    checkpoint: str = "???"  # planner.pt of python -m d2coplan.train (or a run dir holding it)
     trusted_modules: list[str] = field(default_factory=list)  # your modules the checkpoint may use
 
 

@@ -30,8 +30,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
-from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -48,119 +47,16 @@ from ..io import atomic_write_text
 from ..nn import read_checkpoint
 from ..paths import resolve_path
 from ..pipeline import world_of
+from ..planners import check_world
 from ..regimes.run import load_dmp
 from ..rl.actor import GreedyPolicy, imitation_net
 from ..rl.ppo import load_imitation, load_rl_planner
 from ..world import WorldConfig
+from .closed_loop_config import PLANNERS, ClosedLoopConfig, closed_loop_options
+from .closed_loop_config import ClosedLoopOptions as ClosedLoopOptions  # former name
 
-PLANNERS = ("random", "dg", "expert", "imitation", "rl")
-SETTING_KEYS = ("n_robots", "steps", "moving", "covered_once")
 TRAIN_SEED = 777
 """Seed of :func:`train_line`'s episodes (the benchmark's default ``evaluate.seed``)."""
-
-
-@dataclass
-class ClosedLoopSetting:
-    """One explicit setting of ``evaluate.settings`` (checked by :class:`ClosedLoopConfig`)."""
-
-    n_robots: int = 20  # robots per episode
-    steps: int = 20  # episode length T
-    moving: bool = False  # moving targets
-    covered_once: bool = False  # a target counts once per episode
-
-
-def headroom_settings() -> list[ClosedLoopSetting]:
-    """The default extra settings: covered_once where the per-step Expert covers 68.5 %
-    (5 robots, T = 5) and 77.3 % (10 robots, T = 3) of the targets (paper world, 64 episodes,
-    seed 777; DG 66.8 % and 74.7 %)."""
-    return [ClosedLoopSetting(5, 5, False, True), ClosedLoopSetting(10, 3, False, True)]
-
-
-def _count(key: str, value: Any, low: int) -> int:
-    """``value`` as an int ``>= low``, or an error naming ``key``, the value and the range."""
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise TypeError(f"{key}={value!r} must be an int >= {low}")
-    if value < low:
-        raise ValueError(f"{key}={value} is out of range; allowed: >= {low}")
-    return int(value)
-
-
-def _setting(i: int, entry: Any) -> ClosedLoopSetting:
-    """Entry ``i`` of ``evaluate.settings`` (a setting or a mapping), checked."""
-    key = f"evaluate.settings[{i}]"
-    if isinstance(entry, Mapping):
-        bad = sorted(str(k) for k in entry if k not in SETTING_KEYS)
-        if bad:
-            raise ValueError(f"{key} has unknown key(s) {bad}; allowed: {list(SETTING_KEYS)}")
-        entry = ClosedLoopSetting(**{str(k): v for k, v in entry.items()})
-    if not isinstance(entry, ClosedLoopSetting):
-        raise TypeError(
-            f"{key}={entry!r} must be a mapping with keys {list(SETTING_KEYS)}, e.g. "
-            "{n_robots: 5, steps: 5, moving: false, covered_once: true}"
-        )
-    _count(f"{key}.n_robots", entry.n_robots, 1)
-    _count(f"{key}.steps", entry.steps, 1)
-    for name in ("moving", "covered_once"):
-        if not isinstance(getattr(entry, name), bool):
-            raise TypeError(f"{key}.{name}={getattr(entry, name)!r} must be a bool (true / false)")
-    return entry
-
-
-@dataclass
-class ClosedLoopConfig:
-    """The ``evaluate`` node of ``experiment=closed_loop`` (unknown keys raise)."""
-
-    kind: str = "closed_loop"
-    planners: list[str] = field(default_factory=lambda: list(PLANNERS))
-    episodes: int = 64  # seeded episodes per setting (the same for every planner)
-    # team sizes of the cross product n_robots x moving x covered_once x steps ([]: none)
-    n_robots: list[int] = field(default_factory=lambda: [20])
-    steps: list[int] = field(default_factory=lambda: [10, 20])  # episode lengths T
-    moving: list[bool] = field(default_factory=lambda: [False, True])
-    covered_once: list[bool] = field(default_factory=lambda: [False, True])
-    # explicit settings after the cross product (default: the covered_once ones with headroom)
-    settings: list[ClosedLoopSetting] = field(default_factory=headroom_settings)
-    seed: int = 777
-    rl_checkpoint: str | None = None  # rl_planner.pt of python -m d2coplan.rl
-    dmp_checkpoint: str | None = None  # moving settings: the imitation planner reads this DMP
-    reference: str = "expert"  # differences are in points of this planner's coverage
-    n_boot: int = 2000
-
-    def __post_init__(self) -> None:
-        bad = [p for p in self.planners if p not in PLANNERS]
-        if bad:
-            raise ValueError(f"unknown planner(s) {bad}; allowed: {list(PLANNERS)}")
-        if self.episodes < 2 or not self.steps or min(self.steps) < 1:
-            raise ValueError("evaluate.episodes must be >= 2 and evaluate.steps >= 1")
-        if isinstance(self.n_robots, int) and not isinstance(self.n_robots, bool):
-            self.n_robots = [self.n_robots]  # a plain int (the former schema) is one team size
-        if isinstance(self.n_robots, str | Mapping) or not isinstance(self.n_robots, Iterable):
-            raise TypeError(f"evaluate.n_robots={self.n_robots!r} must be a list of ints >= 1")
-        self.n_robots = [
-            _count(f"evaluate.n_robots[{i}]", n, 1) for i, n in enumerate(self.n_robots)
-        ]
-        if isinstance(self.settings, str | Mapping) or not isinstance(self.settings, Iterable):
-            raise TypeError(
-                f"evaluate.settings={self.settings!r} must be a list of mappings with keys "
-                f"{list(SETTING_KEYS)}"
-            )
-        self.settings = [_setting(i, s) for i, s in enumerate(self.settings)]
-        if not self.n_robots and not self.settings:
-            raise ValueError(
-                "evaluate.n_robots=[] and evaluate.settings=[] leave no setting to run; allowed: "
-                "at least one team size or one explicit setting"
-            )
-
-
-ClosedLoopOptions = ClosedLoopConfig
-"""Former name of :class:`ClosedLoopConfig`."""
-
-
-def closed_loop_options(node: Any) -> ClosedLoopConfig:
-    """The typed options (``config.evaluate`` already is; a plain mapping is checked here)."""
-    if isinstance(node, ClosedLoopConfig):
-        return node
-    return ClosedLoopConfig(**dict(node or {}))
 
 
 def imitation_policy(model: Any, world: WorldConfig, covered_once: bool, dmp: Any = None) -> Any:
@@ -189,13 +85,51 @@ def _learned(cfg: Any, world: WorldConfig, opts: ClosedLoopConfig, cov: bool) ->
     return out
 
 
+def check_learned(cfg: Any, world: WorldConfig, opts: ClosedLoopConfig) -> None:
+    """Refuse, before any setting runs, a requested learned planner without its checkpoint, a file
+    that is missing or damaged, and a checkpoint trained for another world (RL and DMP included)."""
+    path = getattr(getattr(cfg, "planner", None), "checkpoint", None)  # typed Config or mapping
+    files = {"planner.checkpoint": path, "evaluate.rl_checkpoint": opts.rl_checkpoint}
+    files["evaluate.dmp_checkpoint"] = opts.dmp_checkpoint
+    for key, f in files.items():
+        if f and (resolve_path(f) is None or not resolve_path(f).is_file()):
+            raise FileNotFoundError(f"{key}={f} does not exist (resolved: {resolve_path(f)})")
+    if "imitation" in opts.planners:
+        if not path:
+            raise ValueError(
+                "evaluate.planners holds imitation but planner.checkpoint is not set; set "
+                "planner.checkpoint=PATH (a planner.pt of python -m d2coplan.train) or drop "
+                f"imitation from evaluate.planners={opts.planners}"
+            )
+        load_imitation(resolve_path(path), world, getattr(cfg.planner, "trusted_modules", ()))
+    if "rl" in opts.planners:
+        if not opts.rl_checkpoint:
+            raise ValueError(
+                "evaluate.planners holds rl but evaluate.rl_checkpoint is not set; set "
+                "evaluate.rl_checkpoint=PATH (an rl_planner.pt of python -m d2coplan.rl) or drop "
+                f"rl from evaluate.planners={opts.planners}"
+            )
+        net, extra = load_rl_planner(resolve_path(opts.rl_checkpoint))
+        grid_free = bool(getattr(net.model, "grid_free", False))
+        source = f"evaluate.rl_checkpoint {opts.rl_checkpoint}"
+        check_world(extra.get("world", {}), world, source, grid_free)
+        if net.dmp is not None and True not in [bool(m) for m in opts.moving]:
+            raise ValueError(
+                f"{source} was fine-tuned behind a DMP, so it runs on moving targets only, and "
+                f"evaluate.moving={opts.moving}; allowed: a list holding true"
+            )
+    if opts.dmp_checkpoint:
+        load_dmp(resolve_path(opts.dmp_checkpoint))  # a damaged file fails here, not mid-run
+
+
 def run(cfg: Any, output_dir: str | Path) -> dict[str, Any]:
     """Every setting x planner on the same seeded episodes; table, JSON and plot."""
 
     output_dir = Path(output_dir)
-    output_dir.mkdir(parents=True, exist_ok=True)
     opts = closed_loop_options(cfg.evaluate)
     base = world_of(cfg.world)
+    check_learned(cfg, base, opts)  # before any setting runs
+    output_dir.mkdir(parents=True, exist_ok=True)
     results: list[dict[str, Any]] = []
     curves: dict[str, dict[str, list[float]]] = {}
     pct: dict[str, dict[str, list[float]]] = {}

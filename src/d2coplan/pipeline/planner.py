@@ -19,6 +19,7 @@ from .. import distributed
 from ..data import generate, load_or_generate
 from ..evaluation import score_test
 from ..io import atomic_write_json
+from ..memory import check_widths
 from ..nn import D2CoPlan, PairOverlaps, save_checkpoint
 from ..nn.layer_args import layer_kwargs, takes_edge_attr
 from ..nn.specs import from_spec, plain_data, resolve_target
@@ -75,8 +76,8 @@ def build_model(planner: Any, world: WorldConfig) -> D2CoPlan:
     from the edge features), so ``planner.gnn.layer._target_=torch_geometric.nn.<Conv>`` works
     from any layer option; ``planner/gnn/edges=none`` (``_target_: null``) gives no edge features.
     """
-
     gnn = planner.gnn
+    check_widths(gnn.features, "planner.gnn.features")  # before allocating the layers
     layer = _spec(gnn.layer)
     parts = {"encoder": _spec(planner.encoder), "head": _spec(planner.head)}
     edges = getattr(gnn, "edges", None)

@@ -13,12 +13,15 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
+from ..config.run_files import check_resume_config, restore_run_files
 from ..configs import config_dir, register_configs
 from ..hydra_config import check_known_keys
-from ..nn import flush_denormals
+from ..nn import deterministic_kernels, flush_denormals
 from ..paths import resolve_path
+from ..run_config import RL_RESUME_MAY_CHANGE
+from ..runlock import RunDirLocked, run_lock
 from .config import RLConfig
-from .ppo import METRICS, train_rl
+from .ppo import LAST, METRICS, train_rl
 
 register_configs()
 
@@ -27,6 +30,7 @@ register_configs()
 def main(cfg: DictConfig) -> float:
     """Hydra entry point; returns the RL planner's mean greedy evaluation coverage."""
 
+    deterministic_kernels()  # same seed and threads -> same bits under any load (d2coplan.nn.perf)
     flush_denormals()  # subnormal weights of trained models are slow on the CPU (d2coplan.nn.perf)
     check_known_keys(cfg)  # +rl.key=... of a key the schema lacks fails instead of being dropped
     run = OmegaConf.to_object(cfg)
@@ -37,7 +41,14 @@ def main(cfg: DictConfig) -> float:
     if run.dmp_checkpoint:
         run.dmp_checkpoint = str(resolve_path(run.dmp_checkpoint))
     out = Path(HydraConfig.get().runtime.output_dir)
-    metrics = train_rl(run, out)
+    try:
+        with run_lock(out):  # one run directory, one writer
+            # a refused resume leaves the run's .hydra/ files as they were
+            check_resume_config(out, cfg, run.resume, RL_RESUME_MAY_CHANGE, last=LAST)
+            metrics = train_rl(run, out)
+    except RunDirLocked:
+        restore_run_files(out)  # our Hydra start rewrote the live run's .hydra/ files
+        raise
     ev = metrics.get("evaluation") or {}
     for name, v in ev.get("mean", {}).items():
         print(f"{name}: {v:.1f} ({ev.get('ratio', {}).get(name, float('nan')):.1f} % of expert)")
