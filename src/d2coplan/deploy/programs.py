@@ -26,7 +26,10 @@ What each layer sends (what the receiver needs, nothing more):
   features, the pair overlaps of :class:`~d2coplan.nn.PairOverlaps`, from its own window and that
   cell); :class:`~d2coplan.nn.GreedyConv` also the sender's action guess ``softmax(W_p x_j)``;
 * ``GCNConv``: ``x_j W`` and ``deg_j^{-1/2}`` (the sender's degree, from its own row of S);
-* ``GATConv``: ``x_j W`` and the sender's attention term ``a_src . x_j W``;
+* ``GATConv``: ``x_j W`` and the sender's attention term ``a_src . x_j W``; with ``edge_dim``
+  also the sender's cell (the receiver computes the edge features as for ``OffsetConv`` and adds
+  ``a_edge . W_e e_ji`` to each incoming edge's logit, and its self-loop's from the loop attribute
+  that PyG fills in, by default the mean of the incoming edge features);
 * ``SAGEConv``: ``x_j``.
 
 The library's shift operators have no self-loops (``S_ii = 0``), so a robot never receives its own
@@ -106,10 +109,12 @@ def _check_layer(layer: nn.Module, index: int) -> None:
             )
         return
     if isinstance(layer, GATConv):
-        if layer.edge_dim is not None or getattr(layer, "res", None) is not None:
-            raise ExportError(f"{name}: GATConv with edge_dim or residual is not exported")
+        if getattr(layer, "res", None) is not None:
+            raise ExportError(f"{name}: GATConv(residual=True) is not exported")
         if not layer.add_self_loops:
             raise ExportError(f"{name}: GATConv(add_self_loops=False) is not exported")
+        if layer.lin_edge is not None:
+            _loop_fill(layer, name)
         return
     if isinstance(layer, SAGEConv):
         if layer.project:
@@ -142,7 +147,30 @@ def _check_exportable(model: D2CoPlan) -> None:
 
 
 def _uses_edges(layer: nn.Module) -> bool:
+    if isinstance(layer, GATConv):
+        return layer.lin_edge is not None  # GATConv(edge_dim=...): edge features in its attention
     return isinstance(layer, OffsetConv)
+
+
+#: GATConv's ``fill_value`` reductions (PyG's scatter of the incoming edge features), as ``_reduce``
+LOOP_FILLS = {"mean": "mean", "add": "sum", "sum": "sum", "max": "max", "min": "min"}
+
+
+def _loop_fill(layer: GATConv, name: str = "GATConv") -> str | float:
+    """How the self-loop's edge feature is filled: a reduction of ``LOOP_FILLS`` or a constant."""
+    fill = layer.fill_value
+    if fill is None:
+        return 1.0  # PyG: ones
+    if isinstance(fill, bool):
+        pass
+    elif isinstance(fill, int | float):
+        return float(fill)
+    elif isinstance(fill, str) and fill in LOOP_FILLS:
+        return LOOP_FILLS[fill]
+    raise ExportError(
+        f"{name}: GATConv(fill_value={fill!r}) is not exported; allowed: a number or one of "
+        f"{', '.join(sorted(LOOP_FILLS))}"
+    )
 
 
 def _needs_edges(model: D2CoPlan) -> bool:
@@ -165,7 +193,10 @@ def _aggregate(messages: torch.Tensor, s_row: torch.Tensor, mask: torch.Tensor) 
 
 
 def _reduce(values: torch.Tensor, mask: torch.Tensor, how: str) -> torch.Tensor:
-    """PyG's sum / mean / max aggregation of the real rows of ``[D, H]`` (empty: zeros): ``[1, H]``."""
+    """PyG's sum / mean / max / min aggregation of the real rows of ``[D, H]`` (empty: zeros):
+    ``[1, H]``."""
+    if how == "min":
+        return -_reduce(-values, mask, "max")
     m = mask[:, None]
     if how == "max":
         big = torch.where(m, values, torch.full_like(values, float("-inf"))).amax(0, keepdim=True)
@@ -293,8 +324,19 @@ def _combine(
         a_dst = (x * layer.att_dst).sum(-1)  # [1, H]
         x_nb = nb[:, : heads * c].view(-1, heads, c)
         a_nb = nb[:, heads * c : heads * c + heads]  # [D, H]
-        e_nb = F.leaky_relu(a_nb + a_dst, layer.negative_slope)
-        e_self = F.leaky_relu(a_src + a_dst, layer.negative_slope)
+        e_nb, e_self = a_nb + a_dst, a_src + a_dst
+        if layer.lin_edge is not None:
+            assert edge_attr is not None
+            fill = _loop_fill(layer)
+            if isinstance(fill, str):  # PyG: scatter of the incoming edges' features (none: 0)
+                loop_attr = _reduce(edge_attr, mask, fill)
+            else:
+                loop_attr = torch.full_like(edge_attr[:1], fill)
+            both = layer.lin_edge(torch.cat([edge_attr, loop_attr], dim=0)).view(-1, heads, c)
+            a_edge = (both * layer.att_edge).sum(-1)  # [D + 1, H]
+            e_nb, e_self = e_nb + a_edge[:-1], e_self + a_edge[-1:]
+        e_nb = F.leaky_relu(e_nb, layer.negative_slope)
+        e_self = F.leaky_relu(e_self, layer.negative_slope)
         e_nb = torch.where(mask[:, None], e_nb, torch.full_like(e_nb, float("-inf")))
         top = torch.maximum(e_nb.amax(0, keepdim=True), e_self)
         p_nb, p_self = (e_nb - top).exp(), (e_self - top).exp()
