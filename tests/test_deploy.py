@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from torch_geometric.nn import GATConv
 
 from d2coplan.deploy import (
     RobotPrograms,
@@ -22,7 +24,7 @@ from d2coplan.deploy import (
 from d2coplan.deploy.programs import ExportError
 from d2coplan.export import export, typed
 from d2coplan.hydra_config import compose
-from d2coplan.nn import D2CoPlan, save_checkpoint
+from d2coplan.nn import D2CoPlan, PairOverlaps, save_checkpoint
 from d2coplan.planners import DecentralizedGreedy
 from d2coplan.planners.learned import LearnedPlanner
 from d2coplan.world import Scenes, WorldConfig, adjacency, sample_scenes
@@ -374,3 +376,56 @@ def test_export_command_writes_programs(tmp_path: Path) -> None:
     assert programs.max_neighbours == 5 and programs.manifest["extra"]["world"] == TINY.to_dict()
     assert (tmp_path / "progs" / "robot.py").is_file()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["planner.pt", "progs"]  # nothing else
+
+
+def gat_with_edges(seed: int, **gat) -> D2CoPlan:
+    """Crop features 18 -> 16 -> 12 through GATConv(edge_dim=28) on the pair overlaps."""
+    layer = functools.partial(GATConv, edge_dim=28, heads=2, concat=False, **gat)
+    kw = {**TINY_KW, "gnn_features": (16, 12), "comm_range": TINY.comm_range}
+    model = untrained(seed, **kw, layer=layer, edges=functools.partial(PairOverlaps))
+    with torch.no_grad():  # attention that the edge term moves well beyond float noise
+        for g in model.gnn:
+            g.att_edge.normal_(0.0, 3.0)
+    return model
+
+
+#: a cluster where every robot has 3 or 4 neighbours, and one isolated robot (self-loop fill of
+#: no incoming edges); a second scene of random robots
+GAT_ROBOTS = [[10, 10], [10, 16], [16, 10], [16, 16], [13, 13], [13, 19], [35, 35]]
+
+
+@pytest.mark.parametrize("fill", ["mean", "max", 0.5])
+def test_gat_with_edge_features_equals_batched(tmp_path: Path, fill) -> None:
+    model = gat_with_edges(21, fill_value=fill)
+    assert all(g.lin_edge is not None for g in model.gnn)
+    formats = ["torch", "onnx"] if fill == "mean" else ["torch"]
+    if fill == "mean":
+        onnx_or_skip()
+    export_planner(model, tmp_path, max_neighbours=8, formats=formats)
+    t = sample_scenes(TINY, 1, 1, torch.Generator().manual_seed(4)).targets
+    scenes = [
+        Scenes(targets=t, robots=torch.tensor([GAT_ROBOTS]), batch_size=[1]),
+        sample_scenes(TINY, 2, 9, torch.Generator().manual_seed(8)),
+    ]
+    deg = adjacency(TINY, scenes[0].robots)[0].sum(-1)
+    assert deg[:-1].min() >= 3 and deg[-1] == 0
+    for backend in formats:
+        assert_same_as_batched(RobotPrograms(tmp_path, backend), model, TINY, scenes)
+    # the edge term is in the logits: without it the batched planner gives other logits
+    ref = LearnedPlanner(model, TINY).logits(scenes[0])
+    with torch.no_grad():
+        for g in model.gnn:
+            g.att_edge.zero_()
+    assert not torch.allclose(LearnedPlanner(model, TINY).logits(scenes[0]), ref, atol=1e-3)
+    # each layer sends x W (2 heads) and a_src (2); the first also the sender's cell (2): the
+    # receiver keeps the edge features it computed from it for the second layer
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert manifest["message_floats"] == [2 * 16 + 2 + 2, 2 * 12 + 2]
+    assert manifest["message_bytes_per_decision"] == 4 * (36 + 26)
+
+
+def test_gat_refusals_name_the_option() -> None:
+    with pytest.raises(ExportError, match=r"layer 0 \(GATConv\): GATConv\(residual=True\)"):
+        robot_stages(gat_with_edges(1, residual=True))
+    with pytest.raises(ExportError, match=r"GATConv\(fill_value='mul'\) is not exported"):
+        robot_stages(gat_with_edges(1, fill_value="mul"))
