@@ -20,7 +20,7 @@ SRC = Path(d2coplan.__file__).parent
 
 LAYERS: list[tuple[str, ...]] = [
     # foundations: files, paths, seeds, progress bars, torch.distributed, plot styles
-    ("d2coplan", "d2coplan.io", "d2coplan.paths", "d2coplan.seeds", "d2coplan.progress"),
+    ("d2coplan", "d2coplan.files", "d2coplan.paths", "d2coplan.seeds", "d2coplan.progress"),
     ("d2coplan.memory", "d2coplan.runlock", "d2coplan.run_config"),  # sizes, run locks, resume keys
     ("d2coplan.distributed", "d2coplan.plotting"),
     ("d2coplan.world",),  # scenes, footprints, maps, the communication graph, motion

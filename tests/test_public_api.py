@@ -9,6 +9,8 @@ import pytest
 
 FACADES: list[tuple[str, str, str, str]] = [
     # (old module, old name, new module, new name)
+    ("d2coplan.io", "atomic_write_json", "d2coplan.files", "atomic_write_json"),
+    ("d2coplan.io", "clean_orphans", "d2coplan.files", "clean_orphans"),
     ("d2coplan.reuse", "train_or_reuse", "d2coplan.pipeline.cache", "train_or_reuse"),
     ("d2coplan.reuse", "run_or_reuse", "d2coplan.pipeline.cache", "run_or_reuse"),
     ("d2coplan.reuse", "planner_key", "d2coplan.pipeline.cache", "planner_key"),
@@ -90,5 +92,5 @@ def test_the_facade_list_sees_every_facade_module() -> None:
         for m, f in module_files(SRC).items()
         if "public facade" in (ast.get_docstring(ast.parse(f.read_text())) or "")
     }
-    assert facades == {"d2coplan.reuse"}
+    assert facades == {"d2coplan.io", "d2coplan.reuse"}
     assert facades <= {old for old, *_ in FACADES}

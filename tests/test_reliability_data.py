@@ -22,7 +22,7 @@ import d2coplan.data.dataset as dataset_mod
 import d2coplan.data.moving as moving_mod
 from d2coplan.data import load_or_generate, load_or_generate_moving
 from d2coplan.data.cache import CacheDirError, check_sizes, generate_chunks, parts_dir_of
-from d2coplan.io import ORPHAN_AGE_S, atomic_save, atomic_write_json, atomic_write_text
+from d2coplan.files import ORPHAN_AGE_S, atomic_save, atomic_write_json, atomic_write_text
 from d2coplan.world import WorldConfig
 
 CFG = WorldConfig(grid=40, sensing_range=3, step=8, comm_range=10.0)

@@ -17,7 +17,7 @@ from d2coplan.experiments.closed_loop import (
     run,
 )
 from d2coplan.planners import Expert, make_planner
-from d2coplan.rl.ppo import load_imitation
+from d2coplan.rl.checkpoints import load_imitation
 from d2coplan.world import (
     Scenes,
     chosen_footprints,

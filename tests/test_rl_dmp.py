@@ -14,7 +14,9 @@ from d2coplan.envs import CoverageEnv
 from d2coplan.nn.checkpoint import save_checkpoint, write_checkpoint
 from d2coplan.nn.dmp import DMP, DMPPlanner
 from d2coplan.rl.actor import GreedyPolicy, imitation_net
-from d2coplan.rl.ppo import PLANNER, imitation_files, load_rl_planner, make_env, train_rl
+from d2coplan.rl.checkpoints import imitation_files, load_rl_planner
+from d2coplan.rl.env import make_env
+from d2coplan.rl.ppo import PLANNER, train_rl
 from d2coplan.world import local_map_masks, to_edge_index
 from d2coplan.world.motion import sample_episodes
 from d2coplan.world.windows import window_half, windows_to_maps
@@ -150,15 +152,16 @@ def test_closed_loop_from_the_command_line_config(tmp_path, one_thread):
             f"evaluate.dmp_checkpoint={run / 'dmp.pt'}",
             "evaluate.planners=[dg,imitation]",
             "evaluate.episodes=3",
-            "evaluate.n_robots=4",
+            "evaluate.n_robots=[4]",
             "evaluate.steps=[2]",
             "evaluate.covered_once=[false]",
             "evaluate.n_boot=20",
+            "evaluate.settings=[]",
         ]
     )
     out = evaluate(cfg, tmp_path / "out")
     assert [r["setting"] for r in out["results"]] == [
-        "static, T=2, covered_once=False",
-        "moving, T=2, covered_once=False",
+        "N=4, static, T=2, covered_once=False",
+        "N=4, moving, T=2, covered_once=False",
     ]
     assert all(set(r["mean"]) == {"dg", "imitation"} for r in out["results"])

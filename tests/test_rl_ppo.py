@@ -10,7 +10,9 @@ from torchrl.envs.utils import check_env_specs
 
 from d2coplan.nn.checkpoint import read_checkpoint
 from d2coplan.rl.actor import first_conv
-from d2coplan.rl.ppo import LAST, METRICS, PLANNER, load_rl_planner, make_env, train_rl
+from d2coplan.rl.checkpoints import load_rl_planner
+from d2coplan.rl.env import make_env
+from d2coplan.rl.ppo import LAST, METRICS, PLANNER, train_rl
 from rl_helpers import WORLD, tiny_checkpoint, tiny_model, tiny_rl_config
 
 

@@ -18,8 +18,8 @@ from omegaconf import DictConfig
 
 from . import experiments
 from .configs import config_dir, register_configs
+from .files import atomic_write_json
 from .hydra_config import exit_on_bad_overrides, load
-from .io import atomic_write_json
 from .nn import deterministic_kernels, flush_denormals, keep_freed_memory
 
 register_configs()

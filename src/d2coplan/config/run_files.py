@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ..io import atomic_write_bytes
+from ..files import atomic_write_bytes
 from ..paths import LAST_FILE
 from ..run_config import RUN_FILES, config_diff
 from .loader import plain_config

@@ -25,7 +25,7 @@ from typing import Any
 
 import torch
 
-from ..io import atomic_save
+from ..files import atomic_save
 from ..progress import progress as progress_bar
 from ..seeds import SEED_STRIDE as SEED_STRIDE  # chunk c of a stream: seed * SEED_STRIDE + c
 from ..seeds import stream_seed

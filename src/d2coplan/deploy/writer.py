@@ -31,7 +31,7 @@ from typing import Any
 
 import torch
 
-from ..io import atomic_write_text
+from ..files import atomic_write_text
 from ..nn.model import D2CoPlan
 from .config import MAX_NEIGHBOURS
 from .programs import ExportError, example_inputs, message_bytes, robot_stages

@@ -43,14 +43,14 @@ from ..evaluation import (
     episode_targets,
     per_step_ratio,
 )
-from ..io import atomic_write_text
+from ..files import atomic_write_text
 from ..nn import read_checkpoint
 from ..paths import resolve_path
 from ..pipeline import world_of
 from ..planners import check_world
 from ..regimes.run import load_dmp
 from ..rl.actor import GreedyPolicy, imitation_net
-from ..rl.ppo import load_imitation, load_rl_planner
+from ..rl.checkpoints import load_imitation, load_rl_planner
 from ..world import WorldConfig
 from .closed_loop_config import PLANNERS, ClosedLoopConfig, closed_loop_options
 from .closed_loop_config import ClosedLoopOptions as ClosedLoopOptions  # former name

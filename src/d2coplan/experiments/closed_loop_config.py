@@ -113,11 +113,6 @@ class ClosedLoopConfig:
             raise ValueError(
                 f"evaluate.reference={self.reference!r} is unknown; allowed: {list(PLANNERS)}"
             )
-        if self.reference not in self.planners:
-            raise ValueError(
-                f"evaluate.reference={self.reference!r} is not among evaluate.planners="
-                f"{self.planners}; allowed: one of {self.planners}"
-            )
         if self.n_boot < 1:
             raise ValueError(f"evaluate.n_boot={self.n_boot} is out of range; allowed: >= 1")
 

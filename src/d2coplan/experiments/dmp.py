@@ -28,7 +28,7 @@ from matplotlib.figure import Figure
 
 from ..config.loader import compose_config, override, patched
 from ..evaluation import paired_bootstrap
-from ..io import atomic_write_text
+from ..files import atomic_write_text
 from ..mappers import DMPMapperConfig
 from ..pipeline import build_model, resolve_device, starting_planner, world_of
 from ..regimes import REGIMES, RegimeConfig, make_context, pretrain_planner, run_context

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 
 from ..envs import NEXT_TARGETS_KEY, TARGETS_KEY, UNCOVERED_KEY, CoverageEnv, PlannerPolicy
-from ..io import atomic_write_text
+from ..files import atomic_write_text
 from ..paths import resolve_path
 from ..pipeline import world_of
 from ..planners import make_planner, planner_file

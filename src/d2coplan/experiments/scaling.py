@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 
 from .. import plotting
-from ..io import atomic_write_text
+from ..files import atomic_write_text
 from ..paths import resolve_path
 from ..pipeline import resolve_device, train_planner, world_of
 from ..planners import make_planner, planner_file

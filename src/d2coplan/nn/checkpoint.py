@@ -21,7 +21,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from ..io import atomic_save
+from ..files import atomic_save
 from ..memory import check_widths
 from .model import D2CoPlan
 

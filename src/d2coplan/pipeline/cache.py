@@ -31,7 +31,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ..io import atomic_write_text
+from ..files import atomic_write_text
 from ..nn.checkpoint import load_model
 from ..paths import BEST_FILE, LAST_FILE, resolve_path
 from .planner import METRICS_FILE, PLANNER_FILE, train_planner, world_of

@@ -18,7 +18,7 @@ import torch
 from .. import distributed
 from ..data import generate, load_or_generate
 from ..evaluation import score_test
-from ..io import atomic_write_json
+from ..files import atomic_write_json
 from ..memory import check_widths
 from ..nn import D2CoPlan, PairOverlaps, save_checkpoint
 from ..nn.layer_args import layer_kwargs, takes_edge_attr

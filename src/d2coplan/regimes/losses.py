@@ -8,7 +8,7 @@ import torch
 from torch import nn
 
 from ..nn.dmp import DMP, DMPPlanner, weighted_map_loss
-from ..training.loop import logits_cross_entropy
+from ..training.losses import logits_cross_entropy
 
 
 def truth_action_loss(planner: nn.Module):

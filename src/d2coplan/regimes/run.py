@@ -13,7 +13,7 @@ import torch
 from torch import nn
 
 from ..data.moving import MovingDataset, load_or_generate_moving, moving_config
-from ..io import atomic_write_json, atomic_write_text
+from ..files import atomic_write_json, atomic_write_text
 from ..nn.checkpoint import read_checkpoint, save_checkpoint, write_checkpoint
 from ..nn.dmp import DMP
 from ..paths import DMP_FILE, METRICS_FILE, PER_SCENE_FILE, PLANNER_FILE, resolve_path

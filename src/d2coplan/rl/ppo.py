@@ -28,7 +28,7 @@ from typing import Any
 
 import torch
 
-from ..io import atomic_write_text
+from ..files import atomic_write_text
 from ..nn.checkpoint import read_checkpoint, write_checkpoint
 from ..paths import CURVE_FILE, LAST_FILE, METRICS_FILE, RL_PLANNER_FILE
 from ..pipeline import world_of
@@ -46,12 +46,7 @@ from .actor import (
     make_actor,
     make_critic,
 )
-from .checkpoints import (  # noqa: F401  (re-exported: ppo's public names)
-    imitation_files,
-    load_imitation,
-    load_rl_planner,
-    save_rl_planner,
-)
+from .checkpoints import imitation_files, load_imitation, save_rl_planner
 from .config import RLConfig
 from .env import (
     EPISODE_REWARD_KEY,

@@ -37,7 +37,7 @@ from ..paths import BEST_FILE, LAST_FILE
 from ..progress import progress
 from .config import TrainConfig
 from .loggers import LOG_DIR, make_logger
-from .losses import LossFn, cross_entropy_loss, logits_cross_entropy  # noqa: F401 - former home
+from .losses import LossFn
 from .resume import check_resumable, stretched_schedule
 
 log = logging.getLogger(__name__)

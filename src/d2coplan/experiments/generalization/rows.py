@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 
 from ...evaluation import paired_bootstrap
-from ...io import atomic_write_text
+from ...files import atomic_write_text
 from ...pipeline import train_or_reuse, world_of
 from ...planners import make_planner
 from ...seeds import stream_generator

@@ -16,7 +16,7 @@ from typing import Any
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
-from ...io import atomic_write_text
+from ...files import atomic_write_text
 from ...paths import resolve_path
 
 log = logging.getLogger(__name__)

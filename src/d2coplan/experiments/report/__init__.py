@@ -31,7 +31,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ...io import atomic_write_text
+from ...files import atomic_write_text
 from ...paths import resolve_path
 from .options import FIGURES, PARTS, REPORT_FILE, ReportConfig, ReportScaleConfig, ScaleOptions
 from .parts import Report, Section
