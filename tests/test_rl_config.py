@@ -75,3 +75,22 @@ def test_scratch_with_a_checkpoint_is_refused_instead_of_ignoring_it(hydra_conf)
             compose(["init=scratch", "checkpoint=/nonexistent.pt"], config_name="rl")
         )
     assert OmegaConf.to_object(compose(["init=scratch"], config_name="rl")).init == "scratch"
+
+
+def test_rl_loads_the_imitation_checkpoint_with_the_trusted_modules(tmp_path, monkeypatch) -> None:
+    """A custom-layer checkpoint fine-tunes: ``trusted_modules`` reaches the one planner loader."""
+    import d2coplan.rl.ppo as ppo
+    from rl_helpers import tiny_checkpoint, tiny_rl_config
+
+    seen = []
+
+    def spy(path, world, trusted_modules=()):
+        seen.append(tuple(trusted_modules))
+        raise RuntimeError("stop here")
+
+    monkeypatch.setattr(ppo, "load_imitation", spy)
+    ck = tiny_checkpoint(tmp_path / "planner.pt")
+    with pytest.raises(RuntimeError, match="stop here"):
+        ppo.train_rl(tiny_rl_config(ck, trusted_modules=["my_layer"]), tmp_path / "run")
+    assert seen == [("my_layer",)]
+    assert compose(["checkpoint=x.pt"], config_name="rl").trusted_modules == []

@@ -13,6 +13,7 @@ n_robots: 20  # robots per episode
 init: imitation  # imitation (from checkpoint) | scratch
 checkpoint: null  # planner.pt of python -m d2coplan.train, or a run dir (needed by init=imitation)
 dmp_checkpoint: null  # moving targets: dmp.pt of a regime run (default: the checkpoint dir's dmp.pt)
+trusted_modules: []  # your own modules a custom-layer checkpoint may use (as planner.trusted_modules)
 train_dmp: false  # fine-tune the DMP too (false: frozen, its weights stay bit for bit)
 collector:  # TorchRL Collector
   num_envs: 8  # episodes per batch (frames_per_batch = num_envs * max_steps)

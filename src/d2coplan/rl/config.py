@@ -108,6 +108,7 @@ class RLConfig:
     init: str = "imitation"  # imitation (from checkpoint) | scratch
     checkpoint: str | None = None  # planner.pt of python -m d2coplan.train, or its run dir
     dmp_checkpoint: str | None = None  # moving targets: dmp.pt (default: the run dir's dmp.pt)
+    trusted_modules: list[str] = field(default_factory=list)  # your modules the checkpoint may use
     train_dmp: bool = False  # fine-tune the DMP too (false: its weights stay bit for bit)
     collector: CollectorConfig = field(default_factory=CollectorConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)

@@ -118,7 +118,8 @@ def train_rl(cfg: RLConfig, out_dir: str | Path) -> dict[str, Any]:
     planner_file, dmp_file = imitation_files(
         cfg.checkpoint if cfg.init == "imitation" else None, cfg.dmp_checkpoint, world
     )
-    imit = load_imitation(planner_file, world) if planner_file is not None else None
+    trusted = tuple(cfg.trusted_modules)
+    imit = load_imitation(planner_file, world, trusted) if planner_file is not None else None
     dmp = load_dmp(dmp_file) if dmp_file is not None else None
     net = imitation_net(
         imit, world, cfg.covered_once, seed=cfg.seed, dmp=dmp, train_dmp=cfg.train_dmp
