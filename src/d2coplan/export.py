@@ -26,7 +26,7 @@ from .configs import config_dir, register_configs
 from .deploy.config import ExportConfig
 from .deploy.writer import export_planner
 from .nn.checkpoint import load_model
-from .paths import resolve_path
+from .paths import resolve_checkpoint, resolve_path
 from .planners import planner_file
 
 register_configs()
@@ -49,7 +49,7 @@ def typed(cfg: DictConfig) -> ExportConfig:
 def export(run: ExportConfig) -> Path:
     """Export the checkpoint of ``run``; returns the manifest's path."""
 
-    ckpt = resolve_path(run.planner.checkpoint)
+    ckpt = resolve_checkpoint(run.planner.checkpoint)
     assert ckpt is not None
     ckpt = planner_file(ckpt)
     if not ckpt.is_file():

@@ -3,6 +3,7 @@ run folder holds (spelled here only)."""
 
 from __future__ import annotations
 
+import hashlib
 import os
 from pathlib import Path
 
@@ -21,6 +22,33 @@ RL_PLANNER_FILE = "rl_planner.pt"  # the RL-fine-tuned network of python -m d2co
 METRICS_FILE = "metrics.json"  # what a run measured
 PER_SCENE_FILE = "coverage_per_scene.json"  # a regime run's per-scene coverage
 CURVE_FILE = "learning_curve.png"  # an RL run's learning curve
+
+
+PRETRAINED = "pretrained"
+"""``planner.checkpoint=pretrained``: the default recipe's planner shipped with the package."""
+
+PRETRAINED_FILE = Path(__file__).resolve().parent / "weights" / "default_planner.pt"
+"""The shipped planner (``scripts/make_pretrained.py`` regenerates it and its SHA-256)."""
+
+
+def pretrained_planner() -> Path:
+    """The shipped default planner's ``planner.pt``, its SHA-256 checked against the shipped one."""
+    digest = hashlib.sha256(PRETRAINED_FILE.read_bytes()).hexdigest()
+    want = PRETRAINED_FILE.with_suffix(".sha256").read_text().strip()
+    if digest != want:
+        raise ValueError(
+            f"{PRETRAINED_FILE}: SHA-256 {digest} is not the shipped {want}; reinstall d2coplan "
+            "or regenerate it with scripts/make_pretrained.py"
+        )
+    return PRETRAINED_FILE
+
+
+def resolve_checkpoint(path: str | os.PathLike | None) -> Path | None:
+    """A checkpoint path as :func:`resolve_path` resolves it, ``pretrained`` as the shipped
+    default planner (:func:`pretrained_planner`)."""
+    if path is not None and str(path) == PRETRAINED:
+        return pretrained_planner()
+    return resolve_path(path)
 
 
 def resolve_path(path: str | os.PathLike | None) -> Path | None:

@@ -21,9 +21,9 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from ..mappers import MAPPERS
-from ..paths import resolve_path
+from ..paths import resolve_checkpoint
 from ..pipeline import world_of
-from ..planners import canonical_name
+from ..planners import canonical_name, planner_file
 from ..regimes import REGIMES
 from ..world import WorldConfig
 from .store import config_dir, register_configs, schemas
@@ -315,7 +315,8 @@ def check_checkpoint(cfg: Config) -> None:
 
     ckpt = getattr(cfg.planner, "checkpoint", None)
     if ckpt:
-        path = resolve_path(ckpt)
+        path = resolve_checkpoint(ckpt)
+        path = None if path is None else planner_file(path)
         if path is None or not path.is_file():
             raise FileNotFoundError(f"planner.checkpoint={ckpt} does not exist (resolved: {path})")
 

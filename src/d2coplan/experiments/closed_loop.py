@@ -45,7 +45,7 @@ from ..evaluation import (
 )
 from ..files import atomic_write_text
 from ..nn import read_checkpoint
-from ..paths import resolve_path
+from ..paths import resolve_checkpoint, resolve_path
 from ..pipeline import world_of
 from ..planners import check_world
 from ..regimes.run import load_dmp
@@ -70,7 +70,7 @@ def _learned(cfg: Any, world: WorldConfig, opts: ClosedLoopConfig, cov: bool) ->
     path = getattr(getattr(cfg, "planner", None), "checkpoint", None)  # typed Config or mapping
     if "imitation" in opts.planners and path:
         trusted = getattr(cfg.planner, "trusted_modules", ())
-        model = load_imitation(resolve_path(path), world, trusted)
+        model = load_imitation(resolve_checkpoint(path), world, trusted)
         use_dmp = world.moving and opts.dmp_checkpoint
         dmp = load_dmp(resolve_path(opts.dmp_checkpoint)) if use_dmp else None
         out["imitation"] = imitation_policy(model, world, cov, dmp)
@@ -89,7 +89,7 @@ def check_learned(cfg: Any, world: WorldConfig, opts: ClosedLoopConfig) -> None:
     """Refuse, before any setting runs, a requested learned planner without its checkpoint, a file
     that is missing or damaged, and a checkpoint trained for another world (RL and DMP included)."""
     path = getattr(getattr(cfg, "planner", None), "checkpoint", None)  # typed Config or mapping
-    files = {"planner.checkpoint": path, "evaluate.rl_checkpoint": opts.rl_checkpoint}
+    files = {"planner.checkpoint": None, "evaluate.rl_checkpoint": opts.rl_checkpoint}
     files["evaluate.dmp_checkpoint"] = opts.dmp_checkpoint
     for key, f in files.items():
         if f and (resolve_path(f) is None or not resolve_path(f).is_file()):
@@ -101,7 +101,7 @@ def check_learned(cfg: Any, world: WorldConfig, opts: ClosedLoopConfig) -> None:
                 "planner.checkpoint=PATH (a planner.pt of python -m d2coplan.train) or drop "
                 f"imitation from evaluate.planners={opts.planners}"
             )
-        load_imitation(resolve_path(path), world, getattr(cfg.planner, "trusted_modules", ()))
+        load_imitation(resolve_checkpoint(path), world, getattr(cfg.planner, "trusted_modules", ()))
     if "rl" in opts.planners:
         if not opts.rl_checkpoint:
             raise ValueError(

@@ -25,7 +25,7 @@ import torch
 
 from ..envs import NEXT_TARGETS_KEY, TARGETS_KEY, UNCOVERED_KEY, CoverageEnv, PlannerPolicy
 from ..files import atomic_write_text
-from ..paths import resolve_path
+from ..paths import resolve_checkpoint
 from ..pipeline import world_of
 from ..planners import make_planner, planner_file
 from ..plotting import COLORS, LABELS
@@ -98,7 +98,7 @@ def make_policies(config: Config, world, opts: RolloutConfig) -> tuple[dict[str,
                 notes.append("d2coplan skipped: no planner.checkpoint given")
                 continue
 
-            path = resolve_path(path)
+            path = resolve_checkpoint(path)
             if not planner_file(path).is_file():
                 raise FileNotFoundError(f"planner.checkpoint={path} does not exist")
             trusted = config.planner.trusted_modules

@@ -36,7 +36,7 @@ import torch
 
 from .. import plotting
 from ..files import atomic_write_text
-from ..paths import resolve_path
+from ..paths import resolve_checkpoint
 from ..pipeline import resolve_device, train_planner, world_of
 from ..planners import make_planner, planner_file
 from ..planners.greedy import greedy_assign
@@ -106,7 +106,7 @@ def learned_planner(config: Config, output_dir: Path, world) -> tuple[Any, Path]
             config.device,
         )
         path = metrics["checkpoint"]
-    path = planner_file(resolve_path(path))
+    path = planner_file(resolve_checkpoint(path))
     if not path.is_file():
         raise FileNotFoundError(f"planner.checkpoint={path} does not exist")
     device = resolve_device(str(config.device))

@@ -20,7 +20,7 @@ from torch import nn
 
 from .. import distributed
 from ..evaluation import paired_bootstrap
-from ..paths import resolve_path
+from ..paths import resolve_checkpoint
 from ..planners import load_planner
 from ..regimes import REGIMES, format_metrics, make_context, run_context
 from .cache import train_or_reuse
@@ -41,7 +41,7 @@ def starting_planner(
     planner = config.planner
     trusted = getattr(planner, "trusted_modules", ())
     if planner.checkpoint:
-        path = resolve_path(planner.checkpoint)
+        path = resolve_checkpoint(planner.checkpoint)
         return load_planner(path, world, trusted), {"source": "checkpoint", "path": str(path)}
     regime = config.regime if regime is None else regime
     source = getattr(regime, "pretrain_source", "episodes")

@@ -12,7 +12,7 @@ import torch
 from ..batch import scenes_to_batch
 from ..nn.checkpoint import load_model
 from ..nn.model import D2CoPlan
-from ..paths import PLANNER_FILE
+from ..paths import PLANNER_FILE, PRETRAINED, pretrained_planner
 from ..world import N_ACTIONS, Scenes, WorldConfig, check_scenes
 
 INPUT_FIELDS = ("grid", "step", "sensing_range", "comm_range", "graph_shift")
@@ -88,7 +88,10 @@ class LearnedPlanner:
 
 
 def planner_file(path: str | os.PathLike) -> Path:
-    """``path`` itself, or ``path/planner.pt`` when ``path`` is a run folder."""
+    """``path`` itself, ``path/planner.pt`` when ``path`` is a run folder, the shipped default
+    planner for ``pretrained``."""
+    if str(path) == PRETRAINED:
+        return pretrained_planner()
     path = Path(path)
     return path / PLANNER_FILE if path.is_dir() else path
 

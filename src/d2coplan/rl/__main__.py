@@ -17,7 +17,7 @@ from ..config.run_files import check_resume_config, restore_run_files
 from ..configs import config_dir, register_configs
 from ..hydra_config import check_known_keys
 from ..nn import deterministic_kernels, flush_denormals
-from ..paths import resolve_path
+from ..paths import resolve_checkpoint, resolve_path
 from ..run_config import RL_RESUME_MAY_CHANGE
 from ..runlock import RunDirLocked, run_lock
 from .config import RLConfig
@@ -37,7 +37,7 @@ def main(cfg: DictConfig) -> float:
     if not isinstance(run, RLConfig):
         raise TypeError(f"expected the rl config (conf/rl.yaml), got {type(run).__name__}")
     if run.checkpoint:
-        run.checkpoint = str(resolve_path(run.checkpoint))
+        run.checkpoint = str(resolve_checkpoint(run.checkpoint))
     if run.dmp_checkpoint:
         run.dmp_checkpoint = str(resolve_path(run.dmp_checkpoint))
     out = Path(HydraConfig.get().runtime.output_dir)
