@@ -30,8 +30,8 @@ from ..config.loader import compose_config, override, patched
 from ..evaluation import paired_bootstrap
 from ..files import atomic_write_text
 from ..mappers import DMPMapperConfig
-from ..pipeline import build_model, resolve_device, starting_planner, world_of
-from ..regimes import REGIMES, RegimeConfig, make_context, pretrain_planner, run_context
+from ..pipeline import config_context, starting_planner, world_of
+from ..regimes import REGIMES, RegimeConfig, pretrain_planner, run_context
 
 if TYPE_CHECKING:
     from ..config.types import Config
@@ -100,24 +100,13 @@ def regime_context(
 ) -> Any:
     """The :class:`~d2coplan.regimes.RegimeContext` of regime ``name`` on the run's world/planner."""
 
-    world, planner = world_of(config.world), config.planner
+    world = world_of(config.world)
     regime = regime_config(config, name, opts)
     pretrained, _ = starting_planner(config, world, regime)
     mapper = config.mapper
     if not isinstance(mapper, DMPMapperConfig):  # e.g. evaluate=dmp with mapper=oracle
         mapper = DMPMapperConfig()
-    return make_context(
-        world,
-        regime,
-        mapper,
-        lambda: build_model(planner, world),
-        output_dir,
-        train=config.train,
-        seed=int(config.seed),
-        device=resolve_device(str(config.device)),
-        data=data,
-        pretrained_planner=pretrained,
-    )
+    return config_context(config, world, regime, mapper, output_dir, data, pretrained)
 
 
 def _boxplot(ax, data: dict[str, list[float]], title: str) -> None:

@@ -25,7 +25,7 @@ from .planner import (
     world_of,
     write_metrics,
 )
-from .regime import run_regime, starting_planner
+from .regime import config_context, run_regime, starting_planner
 
 __all__ = [
     "FRESH_EPOCHS",
@@ -34,6 +34,7 @@ __all__ = [
     "Reuse",
     "build_model",
     "cache_root",
+    "config_context",
     "fresh_batches",
     "load_dataset",
     "load_planner",

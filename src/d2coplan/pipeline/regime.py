@@ -22,7 +22,7 @@ from .. import distributed
 from ..evaluation import paired_bootstrap
 from ..paths import resolve_checkpoint
 from ..planners import load_planner
-from ..regimes import REGIMES, format_metrics, make_context, run_context
+from ..regimes import REGIMES, RegimeContext, format_metrics, make_context, run_context
 from .cache import train_or_reuse
 from .planner import build_model, resolve_device, world_of, write_metrics
 
@@ -56,6 +56,32 @@ def starting_planner(
     return load_planner(r.checkpoint, world, trusted), info
 
 
+def config_context(
+    cfg: Config,
+    world: WorldConfig,
+    regime: Any,
+    mapper: Any,
+    output_dir: str | Path,
+    data: Any = None,
+    pretrained: nn.Module | None = None,
+) -> RegimeContext:
+    """The :class:`~d2coplan.regimes.RegimeContext` of ``regime`` and ``mapper`` on the run's
+    planner (built fresh on ``world``), train config, seed and device."""
+    planner = cfg.planner
+    return make_context(
+        world,
+        regime,
+        mapper,
+        lambda: build_model(planner, world),
+        output_dir,
+        train=cfg.train,
+        seed=int(cfg.seed),
+        device=resolve_device(str(cfg.device)),
+        data=data,
+        pretrained_planner=pretrained,
+    )
+
+
 def run_regime(cfg: Any, output_dir: str | Path, data: Any = None) -> dict[str, Any]:
     """``python -m d2coplan.train mapper=dmp regime=<name>``: train, score, write ``metrics.json``."""
     if distributed.requested_world_size() > 1:
@@ -66,22 +92,10 @@ def run_regime(cfg: Any, output_dir: str | Path, data: Any = None) -> dict[str, 
         )
 
     world = world_of(cfg.world)
-    planner = cfg.planner
     pretrained, source = starting_planner(cfg, world)
     if cfg.train.threads:
         torch.set_num_threads(int(cfg.train.threads))
-    ctx = make_context(
-        world,
-        cfg.regime,
-        cfg.mapper,
-        lambda: build_model(planner, world),
-        output_dir,
-        train=cfg.train,
-        seed=int(cfg.seed),
-        device=resolve_device(str(cfg.device)),
-        data=data,
-        pretrained_planner=pretrained,
-    )
+    ctx = config_context(cfg, world, cfg.regime, cfg.mapper, output_dir, data, pretrained)
     metrics, _, per = run_context(ctx)
     metrics["pretrained_planner"] = source
     ci = paired_bootstrap(per["dmp_d2coplan"], per["dmp_dg"], seed=int(cfg.seed))
