@@ -24,6 +24,7 @@ PURPOSES: dict[str, int] = {
     "rollout": 4,
     "closed_loop": 5,
     "fresh_data": 6,
+    "dagger": 7,
 }
 """Stream ids (at most 16: each owns ``2**28`` consecutive low-32-bit seeds)."""
 

@@ -113,6 +113,23 @@ class SceneDataset(LabelledSplits):
             b.gain = self.gains[index].float().reshape(-1, self.gains.shape[-1])
         return b
 
+    def concat(self, other: SceneDataset) -> SceneDataset:
+        """This dataset's scenes followed by ``other``'s (same world and team size; gains kept
+        only when both have them): ``[S + S', ...]``."""
+        if other.config != self.config or other.n_robots != self.n_robots:
+            raise ValueError(
+                f"cannot concatenate datasets of n_robots={self.n_robots} and {other.n_robots} "
+                "or of different worlds; allowed: the same world and team size"
+            )
+        both = self.gains is not None and other.gains is not None
+        return dataclasses.replace(
+            self,
+            targets=torch.cat([self.targets, other.targets]),
+            robots=torch.cat([self.robots, other.robots]),
+            labels=torch.cat([self.labels, other.labels]),
+            gains=torch.cat([self.gains, other.gains]) if both else None,
+        )
+
     def with_gains(self, chunk: int = 2000) -> SceneDataset:
         """This dataset with the Expert's per-action gains (:meth:`Expert.with_gains`), which must
         reproduce its labels (an Expert-labelled dataset); ``chunk`` scenes per Expert call."""

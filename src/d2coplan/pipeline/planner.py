@@ -16,7 +16,7 @@ from typing import Any
 import torch
 
 from .. import distributed
-from ..data import generate, load_or_generate
+from ..data import generate, labelled_states, load_or_generate, rollout_states
 from ..evaluation import score_test
 from ..files import atomic_write_json
 from ..memory import check_widths
@@ -24,6 +24,8 @@ from ..nn import D2CoPlan, PairOverlaps, save_checkpoint
 from ..nn.layer_args import layer_kwargs, takes_edge_attr
 from ..nn.specs import from_spec, plain_data, resolve_target
 from ..paths import METRICS_FILE, PLANNER_FILE, resolve_path
+from ..planners import LearnedPlanner, make_planner
+from ..seeds import BLOCK, stream_generator
 from ..training import TrainConfig, fit, planner_loss
 from ..world import WorldConfig
 
@@ -136,6 +138,8 @@ def fresh_batches(
     gains: bool = False,
     rank: int = 0,
     world_size: int = 1,
+    model: torch.nn.Module | None = None,
+    device: torch.device | str = "cpu",
 ):
     """``train_batches(generator)`` that labels ``data.fresh_per_epoch`` new scenes every epoch.
 
@@ -145,6 +149,13 @@ def fresh_batches(
     With ``world_size`` ranks (DDP) rank ``r`` labels its own ``fresh_per_epoch // world_size``
     scenes, the ``r``-th part of its block: an epoch is ``fresh_per_epoch`` scenes in all, as
     with one rank, and every rank takes the same number of steps.
+
+    ``data.rollout_fraction`` > 0 (DAgger): that share of the scenes are the states of episodes
+    that ``data.rollout_policy`` drives (``planner``: ``model`` as it is at the epoch's start, in
+    eval mode), labelled by the Expert like the others (:func:`~d2coplan.data.rollout_states`, seed
+    stream ``dagger`` at the same block); the rest are fresh scenes as above. With
+    ``data.cost_to_go_horizon`` H > 0 one robot of each rollout state is labelled by its
+    cost-to-go over H Expert steps (:mod:`d2coplan.data.cost_to_go`).
     """
 
     n, chunk = int(data.fresh_per_epoch) // int(world_size), int(data.chunk)
@@ -155,13 +166,31 @@ def fresh_batches(
         )
     per_rank = -(-n // chunk)  # chunks of one rank's part
     per_epoch = per_rank * int(world_size)
+    frac = float(getattr(data, "rollout_fraction", 0.0) or 0.0)
+    who = str(getattr(data, "rollout_policy", "planner"))
+    horizon = int(getattr(data, "cost_to_go_horizon", 0) or 0)
+    if frac > 0 and who == "planner" and model is None:
+        raise ValueError("data.rollout_policy=planner needs the model being trained (model=...)")
+
+    def rollout_policy():
+        if who == "planner":
+            return LearnedPlanner(model, world, device)
+        return make_planner(who, world)
 
     def batches(g: torch.Generator):
         block = int(torch.randint(0, FRESH_EPOCHS, (1,), generator=g))
         first = block * per_epoch + int(rank) * per_rank
-        ds = generate(world, n, int(data.n_robots), seed=int(data.seed), chunk=chunk,
+        n_roll = round(n * frac)
+        ds = generate(world, n - n_roll, int(data.n_robots), seed=int(data.seed), chunk=chunk,
                       progress=False, purpose="fresh_data", first_chunk=first,
                       gains=gains)  # fmt: skip
+        if n_roll:
+            gen = stream_generator("dagger", int(data.seed), first % BLOCK)
+            states = rollout_states(world, rollout_policy(), n_roll, int(data.n_robots),
+                                    int(data.rollout_steps), gen,
+                                    bool(data.rollout_covered_once))  # fmt: skip
+            ds = ds.concat(labelled_states(world, states, gains, int(data.seed), horizon, gen,
+                                           bool(data.rollout_covered_once)))  # fmt: skip
         return ds.batches(torch.arange(n), batch_size, shuffle=True, generator=g)
 
     return batches
@@ -201,7 +230,7 @@ def _train_planner(
     dist: distributed.Dist,
 ) -> dict[str, Any]:
     """:func:`train_planner` on the ranks ``dist`` (one rank: exactly the single-process run)."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     output_dir = distributed.shared_dir(output_dir, dist)
     if dist.is_main:
         output_dir.mkdir(parents=True, exist_ok=True)
@@ -235,7 +264,9 @@ def _train_planner(
         print(distributed.describe(dist, bs), flush=True)
     data_key = {k: v for k, v in _spec(data).items() if k != "cache_dir"}
     if getattr(data, "fresh_per_epoch", None):  # new labelled scenes each epoch (per rank)
-        train_source = fresh_batches(world, data, bs, regret, dist.rank, dist.world_size)
+        train_source = fresh_batches(
+            world, data, bs, regret, dist.rank, dist.world_size, model=model, device=dev
+        )
     else:
         train_source = lambda g: dataset.batches(rank_idx, bs, shuffle=True, generator=g)  # noqa: E731
     result = fit(
@@ -272,6 +303,7 @@ def _train_planner(
             "wall_time_s": time.perf_counter() - t0,
             "data_time_s": t_data,
             "train_time_s": t_train,
+            "cpu_time_s": time.process_time() - c0,  # this process, all its threads (data included)
             "scale": {
                 "n_scenes": len(dataset),
                 "n_train": len(rank_idx) * dist.world_size,
