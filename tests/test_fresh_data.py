@@ -80,3 +80,29 @@ def _copy(g: torch.Generator) -> torch.Generator:
     out = torch.Generator()
     out.set_state(g.get_state())
     return out
+
+
+def test_team_sizes_give_each_size_an_equal_share_of_expert_labelled_robots() -> None:
+    from d2coplan.world import Scenes
+    from d2coplan.world.windows import windows_to_maps
+
+    data = SimpleNamespace(**{**vars(DATA), "fresh_per_epoch": 24}, team_sizes=[2, 4, 8])
+    g = torch.Generator().manual_seed(9)
+    batches = list(fresh_batches(WORLD, data, 4)(g))
+    robots = {}
+    for b in batches:
+        n = b.num_graphs
+        k = b.pos.shape[0] // n
+        # scenes per batch keep the robots per batch
+        assert b.num_graphs == max(1, round(4 * 4 / k))
+        pos = b.pos.long().view(n, k, 2)
+        maps = windows_to_maps(WORLD, b.local_window.view(n, k, 1, 23, 23), pos)[:, :, 0]
+        labels = Expert(WORLD)(Scenes(targets=maps.bool().any(1), robots=pos, batch_size=[n]))
+        assert torch.equal(labels.view(-1), b.y)
+        robots[k] = robots.get(k, 0) + n * k
+    # 24 scenes of 4 robots = 96 robot-samples, a third for each size: 16, 8 and 4 scenes
+    assert robots == {2: 32, 4: 32, 8: 32}
+    sizes = [b.pos.shape[0] // b.num_graphs for b in batches]
+    assert sizes != sorted(sizes)  # the sizes are interleaved, not one after the other
+    again = list(fresh_batches(WORLD, data, 4)(torch.Generator().manual_seed(9)))
+    assert all(torch.equal(a.pos, b.pos) for a, b in zip(batches, again, strict=True))

@@ -247,7 +247,8 @@ def test_train_prints_and_stores_a_closed_loop_line(tmp_path, one_thread):
     assert set(line["d2coplan_minus_dg"]) >= {"mean", "low", "high"}
     assert "closed loop (5 episodes, static, T = 4, 6 robots)" in on.stdout
     # the one-step numbers (and all else but times and paths) bit for bit
-    volatile = {"wall_time_s", "data_time_s", "train_time_s", "checkpoint", "dataset_cache_hit"}
+    volatile = {"wall_time_s", "data_time_s", "train_time_s", "cpu_time_s", "checkpoint",
+                "dataset_cache_hit"}  # fmt: skip
     same = {k: v for k, v in m.items() if k not in volatile | {"closed_loop"}}
     assert same == {k: v for k, v in m_off.items() if k not in volatile}
     # an independent recomputation: the closed-loop experiment on the run's planner.pt
@@ -291,3 +292,18 @@ def test_closed_loop_line_options_are_checked(kw, match):
 
     with pytest.raises(ValueError, match=match):
         TrainConfig(**kw)
+
+
+def test_the_default_recipe_at_a_tiny_scale_beats_random_in_closed_loop(tmp_path, one_thread):
+    """The default recipe (fresh Expert-labelled scenes, the regret loss, the default planner and
+    data settings) on a tiny world: its team covers more than Random on the same seeded
+    episodes, interval above 0 (the run's closed-loop line)."""
+    out = tmp_path / "run"
+    res = _cmd("d2coplan.train", *TINY_WORLD, "data.n_scenes=40", "data.n_robots=6",
+               "data.fresh_per_epoch=120", "data.chunk=60", "train.epochs=3",
+               "train.progress=false", "train.closed_loop_episodes=12", "train.closed_loop_steps=5",
+               f"data.cache_dir={tmp_path / 'cache'}", f"hydra.run.dir={out}", cwd=tmp_path)  # fmt: skip
+    assert res.returncode == 0, res.stderr[-3000:]
+    line = json.loads((out / "metrics.json").read_text())["closed_loop"]
+    assert line["d2coplan_minus_random"]["low"] > 0, line
+    assert line["d2coplan"] > line["random"]

@@ -98,6 +98,8 @@ def check_known_keys(node: Any, where: str = "") -> None:
     options typed later by :func:`typed`) are not checked here.
     """
     if isinstance(node, ListConfig):
+        if node._is_none() or node._is_missing():  # e.g. data.team_sizes: null
+            return
         for i, item in enumerate(node._iter_ex(resolve=False)):
             check_known_keys(item, f"{where}[{i}]")
         return

@@ -31,6 +31,7 @@ class DataConfig:
     rollout_policy: str = "planner"  # who acts in them: planner (DAgger) | expert | dg
     rollout_covered_once: bool = False  # rollout states hold only the targets not yet covered
     cost_to_go_horizon: int = 0  # > 0: one robot per rollout state labelled by H-step cost-to-go
+    team_sizes: list[int] | None = None  # fresh scenes of these team sizes (equal robot shares)
 
     def __post_init__(self) -> None:
         f = self.rollout_fraction
@@ -50,6 +51,15 @@ class DataConfig:
                 f"data.cost_to_go_horizon={self.cost_to_go_horizon} is out of range; allowed: 0, "
                 "or >= 1 with data.rollout_fraction > 0 (it relabels rollout states)"
             )
+        if self.team_sizes is not None:
+            if self.fresh_per_epoch is None or not list(self.team_sizes):
+                raise ValueError(
+                    f"data.team_sizes={self.team_sizes} needs data.fresh_per_epoch >= 1 and at "
+                    "least one size; allowed: null, or a list of sizes >= 1 with fresh scenes"
+                )
+            bad = [k for k in self.team_sizes if k < 1]
+            if bad:
+                raise ValueError(f"data.team_sizes has {bad[0]}; allowed: sizes >= 1")
         if self.rollout_policy not in ROLLOUT_POLICIES:
             raise ValueError(
                 f"data.rollout_policy={self.rollout_policy!r} is unknown; allowed: "

@@ -7,6 +7,7 @@ A coverage ratio is the mean over scenes of (planner coverage / Expert coverage)
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import torch
@@ -133,8 +134,8 @@ def closed_loop_rows(line: dict[str, Any]) -> list[str]:
     """The table rows of a run's closed-loop line (``metrics["closed_loop"]``)."""
     where = f"{line['episodes']} episodes, static, T = {line['steps']}, {line['n_robots']} robots"
     return [
-        f"| closed loop ({where}): D2CoPlan / DG, % of per-step Expert | "
-        f"{line['d2coplan']:.2f} / {line['dg']:.2f} |",
+        f"| closed loop ({where}): D2CoPlan / DG / Random, % of per-step Expert | "
+        f"{line['d2coplan']:.2f} / {line['dg']:.2f} / {line.get('random', math.nan):.2f} |",
         f"| closed loop: D2CoPlan - DG (points of per-step Expert), 95 % CI | "
         f"{format_interval(line['d2coplan_minus_dg'], 2)} |",
     ]

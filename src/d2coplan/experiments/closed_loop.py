@@ -211,9 +211,10 @@ def train_line(
     ``episodes`` seeded static episodes of ``steps`` steps with ``n_robots`` robots (without
     ``covered_once``); the trained planner ``checkpoint`` drives them through the policy this
     benchmark uses for ``imitation`` (:func:`imitation_policy`), DG and the per-step Expert the
-    same episodes. Returns ``{episodes, steps, n_robots, seed, d2coplan, dg, expert}`` (% of the
-    per-step Expert's coverage), ``coverage`` (targets per episode), ``d2coplan_minus_dg``
-    (``{mean, low, high, n}``, paired bootstrap over episodes, in points of the Expert) and
+    same episodes, and Random. Returns ``{episodes, steps, n_robots, seed, d2coplan, dg, expert,
+    random}`` (% of the per-step Expert's coverage), ``coverage`` (targets per episode),
+    ``d2coplan_minus_dg`` and ``d2coplan_minus_random`` (``{mean, low, high, n}``, paired
+    bootstrap over episodes, in points of the Expert) and
     ``time_s``. The global RNG is left as it was (own generators, forked RNG).
 
     It runs on one intra-op thread (restored afterwards): its ops are small, and on a shared
@@ -227,24 +228,25 @@ def train_line(
         with torch.random.fork_rng(devices=[]):
             spec = read_checkpoint(checkpoint, "planner")["spec"]
             model = load_imitation(checkpoint, world, _spec_modules(spec))
-            pols = baseline_policies(world, False, ["dg", "expert"], seed=seed)
+            pols = baseline_policies(world, False, ["random", "dg", "expert"], seed=seed)
             pols["d2coplan"] = imitation_policy(model, world, False)
             per = {
                 k: episode_rewards(world, p, n_robots, steps, False, episodes, seed)
                 for k, p in pols.items()
             }
-            res = compare(per, "d2coplan", ["dg"], "expert", n_boot)
+            res = compare(per, "d2coplan", ["dg", "random"], "expert", n_boot)
     finally:
         torch.set_num_threads(threads)
-    diff = res["diff"]["dg"]
+    diff, rand = res["diff"]["dg"], res["diff"]["random"]
     return {
         "episodes": int(episodes),
         "steps": int(steps),
         "n_robots": int(n_robots),
         "seed": int(seed),
-        **{k: res["ratio"][k] for k in ("d2coplan", "dg", "expert")},
+        **{k: res["ratio"][k] for k in ("d2coplan", "dg", "expert", "random")},
         "coverage": res["mean"],
         "d2coplan_minus_dg": {k: diff[k] for k in ("mean", "low", "high", "n")},
+        "d2coplan_minus_random": {k: rand[k] for k in ("mean", "low", "high", "n")},
         "time_s": time.perf_counter() - t0,
     }
 

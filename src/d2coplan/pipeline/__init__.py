@@ -13,12 +13,11 @@ Nothing here reads Hydra configs: the loader turns the composed config into the 
 
 from ..planners import load_planner
 from .cache import Reuse, cache_root, planner_key, run_or_reuse, train_or_reuse
+from .fresh import FRESH_EPOCHS, fresh_batches
 from .planner import (
-    FRESH_EPOCHS,
     METRICS_FILE,
     PLANNER_FILE,
     build_model,
-    fresh_batches,
     load_dataset,
     resolve_device,
     train_planner,

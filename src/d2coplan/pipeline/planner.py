@@ -16,7 +16,7 @@ from typing import Any
 import torch
 
 from .. import distributed
-from ..data import generate, labelled_states, load_or_generate, rollout_states
+from ..data import load_or_generate
 from ..evaluation import score_test
 from ..files import atomic_write_json
 from ..memory import check_widths
@@ -24,10 +24,9 @@ from ..nn import D2CoPlan, PairOverlaps, save_checkpoint
 from ..nn.layer_args import layer_kwargs, takes_edge_attr
 from ..nn.specs import from_spec, plain_data, resolve_target
 from ..paths import METRICS_FILE, PLANNER_FILE, resolve_path
-from ..planners import LearnedPlanner, make_planner
-from ..seeds import BLOCK, stream_generator
 from ..training import TrainConfig, fit, planner_loss
 from ..world import WorldConfig
+from .fresh import fresh_batches, fresh_total
 
 
 def resolve_device(name: str) -> torch.device:
@@ -119,81 +118,6 @@ def load_dataset(data: Any, world: WorldConfig, progress: bool = True):
         chunk=int(data.chunk),
         progress=progress,
     )
-
-
-FRESH_EPOCHS = 1 << 16
-"""Distinct epochs of fresh scenes before their seed stream repeats (2**16 x chunks per epoch)."""
-
-
-def _fresh_total(data: Any, world_size: int) -> int | None:
-    """Fresh scenes trained on per epoch over all ranks (``None`` without fresh data)."""
-    n = getattr(data, "fresh_per_epoch", None)
-    return None if not n else int(n) // int(world_size) * int(world_size)
-
-
-def fresh_batches(
-    world: WorldConfig,
-    data: Any,
-    batch_size: int,
-    gains: bool = False,
-    rank: int = 0,
-    world_size: int = 1,
-    model: torch.nn.Module | None = None,
-    device: torch.device | str = "cpu",
-):
-    """``train_batches(generator)`` that labels ``data.fresh_per_epoch`` new scenes every epoch.
-
-    The scenes come from the ``fresh_data`` seed stream (never the cached val/test scenes), at a
-    block drawn from the shuffle generator, so a resumed run redraws exactly the same epochs.
-    ``gains``: the batches also carry the Expert's per-action gains (``train.loss=regret``).
-    With ``world_size`` ranks (DDP) rank ``r`` labels its own ``fresh_per_epoch // world_size``
-    scenes, the ``r``-th part of its block: an epoch is ``fresh_per_epoch`` scenes in all, as
-    with one rank, and every rank takes the same number of steps.
-
-    ``data.rollout_fraction`` > 0 (DAgger): that share of the scenes are the states of episodes
-    that ``data.rollout_policy`` drives (``planner``: ``model`` as it is at the epoch's start, in
-    eval mode), labelled by the Expert like the others (:func:`~d2coplan.data.rollout_states`, seed
-    stream ``dagger`` at the same block); the rest are fresh scenes as above. With
-    ``data.cost_to_go_horizon`` H > 0 one robot of each rollout state is labelled by its
-    cost-to-go over H Expert steps (:mod:`d2coplan.data.cost_to_go`).
-    """
-
-    n, chunk = int(data.fresh_per_epoch) // int(world_size), int(data.chunk)
-    if n < 1:
-        raise ValueError(
-            f"data.fresh_per_epoch={data.fresh_per_epoch} cannot be split over world_size="
-            f"{world_size} ranks; allowed: >= {world_size}"
-        )
-    per_rank = -(-n // chunk)  # chunks of one rank's part
-    per_epoch = per_rank * int(world_size)
-    frac = float(getattr(data, "rollout_fraction", 0.0) or 0.0)
-    who = str(getattr(data, "rollout_policy", "planner"))
-    horizon = int(getattr(data, "cost_to_go_horizon", 0) or 0)
-    if frac > 0 and who == "planner" and model is None:
-        raise ValueError("data.rollout_policy=planner needs the model being trained (model=...)")
-
-    def rollout_policy():
-        if who == "planner":
-            return LearnedPlanner(model, world, device)
-        return make_planner(who, world)
-
-    def batches(g: torch.Generator):
-        block = int(torch.randint(0, FRESH_EPOCHS, (1,), generator=g))
-        first = block * per_epoch + int(rank) * per_rank
-        n_roll = round(n * frac)
-        ds = generate(world, n - n_roll, int(data.n_robots), seed=int(data.seed), chunk=chunk,
-                      progress=False, purpose="fresh_data", first_chunk=first,
-                      gains=gains)  # fmt: skip
-        if n_roll:
-            gen = stream_generator("dagger", int(data.seed), first % BLOCK)
-            states = rollout_states(world, rollout_policy(), n_roll, int(data.n_robots),
-                                    int(data.rollout_steps), gen,
-                                    bool(data.rollout_covered_once))  # fmt: skip
-            ds = ds.concat(labelled_states(world, states, gains, int(data.seed), horizon, gen,
-                                           bool(data.rollout_covered_once)))  # fmt: skip
-        return ds.batches(torch.arange(n), batch_size, shuffle=True, generator=g)
-
-    return batches
 
 
 def train_planner(
@@ -308,7 +232,7 @@ def _train_planner(
                 "n_scenes": len(dataset),
                 "n_train": len(rank_idx) * dist.world_size,
                 "n_train_per_rank": len(rank_idx),
-                "fresh_scenes_per_epoch": _fresh_total(data, dist.world_size),
+                "fresh_scenes_per_epoch": fresh_total(data, dist.world_size),
                 "n_val": len(val_idx),
                 "n_test": len(test_idx),
                 "n_test_scored": len(scored),
