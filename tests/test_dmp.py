@@ -9,7 +9,7 @@ import torch
 from torch import nn
 
 from d2coplan.mappers import DMPMapper, MappedPlanner, OracleMapper
-from d2coplan.nn.dmp import DMP, map_iou, occupancy_probability, weighted_map_loss
+from d2coplan.nn.dmp import DMP, map_iou, occupancy_probability, reach_mask, weighted_map_loss
 from d2coplan.nn.encoder import node_windows
 from d2coplan.planners import DecentralizedGreedy, Expert
 from d2coplan.world import Scenes, WorldConfig, coverage, local_map_masks, local_maps
@@ -167,3 +167,22 @@ def test_oracle_and_dmp_mappers_compose_with_planners() -> None:
     real = DMPMapper(DMP(window=WINDOW), CFG).maps(ep)
     win = local_map_masks(CFG, ep.robots)[:, :, None]
     assert real.shape == (4, 5, 1, 40, 40) and (real[~win] == 0).all() and (real[win] > 0).all()
+
+
+@pytest.mark.parametrize("speed", [0, 1, 2])
+def test_reach_mask_is_the_cells_within_speed_of_a_target(speed: int) -> None:
+    """Against a loop: a cell is kept iff some target cell of its window is within ``speed`` in
+    both axes (the window's edge is not a wall to wrap around); bad speeds raise."""
+    gen = torch.Generator().manual_seed(speed)
+    win = (torch.rand(4, 9, 9, generator=gen) < 0.06).to(torch.uint8) * 2
+    got = reach_mask(win, speed)
+    want = torch.zeros(4, 1, 9, 9, dtype=torch.bool)
+    for n, r, c in (win > 0).nonzero().tolist():
+        for u in range(9):
+            for v in range(9):
+                want[n, 0, u, v] |= abs(u - r) <= speed and abs(v - c) <= speed
+    assert torch.equal(got, want) and want.any() and not want.all()
+    assert not reach_mask(torch.zeros(2, 9, 9), speed).any()
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="speed"):
+            reach_mask(win, bad)

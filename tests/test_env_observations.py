@@ -86,7 +86,7 @@ def test_keys_dtypes_and_multi_agent_attributes(world: WorldConfig) -> None:
         if obs != "map":  # no per-robot full map anywhere
             assert all(tuple(v.shape[-2:]) != (g, g) for v in td["agents"].values())
     common = {"position", "adjacency", "graph_shift"}
-    hist = {"window_history"} if world.moving else set()
+    hist = {"window_history", "covered_history"} if world.moving else set()
     assert keys["window"] == common | {"window", "covered_window"} | hist
     assert keys["flat"] == common | {"observation"}
     map_hist = {"local_map_history"} if world.moving else set()
@@ -181,7 +181,9 @@ def test_flat_observation_splits_back_into_windows(world: WorldConfig, covered_o
             assert torch.equal(parts["window_history"], tw["agents", "window_history"])
         if covered_once:
             assert torch.equal(parts["covered_window"], tw["agents", "covered_window"])
-        assert set(parts) == set(tw["agents"].keys()) - {"adjacency", "graph_shift", "reward"}
+        # covered_history (the DMP chain's input) is a window-layout key only
+        skip = {"adjacency", "graph_shift", "reward", "covered_history"}
+        assert set(parts) == set(tw["agents"].keys()) - skip
 
 
 # --------------------------------------------------------------------------- the covered channel

@@ -45,12 +45,12 @@ def regime_run(path, seed: int = 0):
 
 
 def test_actor_at_reset_is_the_regime_chain_on_the_same_episodes(one_thread):
-    """At reset every robot's history is an episode sample's: the actor's logits are those of the
-    regime's DMPPlanner on the dataset batch of the same episodes."""
+    """At reset every robot's history is an episode sample's: without the reach mask the actor's
+    logits are those of the regime's DMPPlanner on the dataset batch of the same episodes."""
     model, dmp = tiny_model(), tiny_dmp()
     env = CoverageEnv(num_envs=3, n_robots=5, world=MOVING, seed=4)
     td = env.reset()
-    greedy = GreedyPolicy(imitation_net(model, MOVING, False, dmp=dmp), False)
+    greedy = GreedyPolicy(imitation_net(model, MOVING, False, dmp=dmp, reach=False), False)
     got = greedy(td.clone())["agents", "logits"].reshape(15, -1)
     ep = sample_episodes(MOVING, 3, 5, torch.Generator().manual_seed(4))
     want = DMPPlanner(dmp, model)(episodes_to_batch(MOVING, ep))
@@ -61,8 +61,9 @@ def test_actor_at_reset_is_the_regime_chain_on_the_same_episodes(one_thread):
 @pytest.mark.parametrize("covered_once", [False, True])
 def test_actor_in_closed_loop_equals_the_dense_chain(covered_once, one_thread):
     """Over a rollout (robots moving, at borders, covered cells filling), the windowed chain equals
-    a second path: history windows written back to full maps, the dense DMP, then the planner on
-    the probability maps with the covered cells removed."""
+    a second path: history windows of the uncovered targets written back to full maps, the dense
+    DMP, kept within max_speed of an uncovered target of the map at t (a max-pool on the grid),
+    then the planner on those probability maps."""
     model, dmp = tiny_model(), tiny_dmp()
     net = imitation_net(model, MOVING, covered_once, dmp=dmp)
     env = CoverageEnv(
@@ -71,15 +72,20 @@ def test_actor_in_closed_loop_equals_the_dense_chain(covered_once, one_thread):
     td = env.rollout(5, GreedyPolicy(net, covered_once)).reshape(-1)  # [20] decisions
     got = td["agents", "logits"].reshape(100, -1)
     pos = td["agents", "position"].long()  # [20, 5, 2]
-    hist = windows_to_maps(MOVING, td["agents", "window_history"].float(), pos)
-    g = MOVING.grid
-    prob = dmp.occupancy(
-        hist.reshape(100, -1, g, g), local_map_masks(MOVING, pos).reshape(100, g, g)
-    )
+    seen = td["agents", "window_history"].float()
+    if covered_once:
+        seen = seen - td["agents", "covered_history"].float()
+        assert td["agents", "covered_history"].any() and seen.min() >= 0
+    hist = windows_to_maps(MOVING, seen, pos)
+    g, v = MOVING.grid, MOVING.max_speed
+    mask = local_map_masks(MOVING, pos).reshape(100, 1, g, g)
+    prob = dmp.occupancy(hist.reshape(100, -1, g, g), mask)
+    now = (hist[:, :, -1:] > 0).float().reshape(100, 1, g, g)
+    reach = torch.nn.functional.max_pool2d(now, 2 * v + 1, stride=1, padding=v) > 0
+    prob = prob * reach
+    assert 0 < int((prob > 0).sum()) < int(mask.sum())  # the reach mask keeps some cells, not all
     if covered_once:
         cov = windows_to_maps(MOVING, td["agents", "covered_window"][:, :, None].float(), pos)
-        prob = prob * (cov.reshape(prob.shape) == 0)
-        assert cov.any()
     from torch_geometric.data import Batch
 
     edge_index, edge_weight = to_edge_index(td["agents", "graph_shift"])

@@ -16,7 +16,10 @@ step only:
   robots at ``p_0`` before the episode starts, so the first observation is a full history and equals
   :func:`~d2coplan.world.motion.sample_episodes`'s sample for the same generator state.
 * ``covered_once``: a cell counts when it holds a target (an identity, for moving targets) never
-  covered before in the episode; covering it marks every target in it as covered.
+  covered before in the episode; covering it marks every target in it as covered. The robots
+  observe what the team covered in their windows: ``covered_window`` at ``t`` and, moving,
+  ``covered_history`` (those targets in each past window). That is past observation (the team saw
+  and covered them; it tracks their identities), never where a covered target will be at ``t + 1``.
 * Moving targets are counted (SPEC "Moving targets"): a cell holding k targets adds k to the
   reward (team and marginal), and every moving-target map (observed windows and maps, their history,
   the privileged maps) holds targets per cell as :func:`~d2coplan.world.count_dtype` (uint8 at paper
@@ -193,12 +196,10 @@ class CoverageEnv(EnvBase):
 
     def _positions_at(self, state: dict[str, torch.Tensor], tau: torch.Tensor) -> torch.Tensor:
         """Target cells at motion time ``tau`` (long ``[B]``): long ``[B, M, 2]``."""
-
         return reflect(state["pos0"] + state["vel"] * tau[:, None, None], self.world.grid)
 
     def _counts(self, positions: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
         """Targets per cell of the ``valid`` targets at ``positions``: ``[B, G, G]`` count_dtype."""
-
         return target_counts(self.world.grid, positions, valid).to(self.count_dtype)
 
     def _counts_at(self, state: dict[str, torch.Tensor], tau: torch.Tensor) -> torch.Tensor:

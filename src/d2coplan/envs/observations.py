@@ -19,9 +19,15 @@ the part of an old window that lies outside today's ``W x W`` square is not kept
 Keys per layout:
 
 ``obs="window"``: ``("agents", "window")`` bool ``[B, N, W, W]`` (targets at ``t`` in the plus
-window), ``("agents", "window_history")`` bool ``[B, N, H, W, W]`` (moving) and
+window), ``("agents", "window_history")`` bool ``[B, N, H, W, W]`` (moving),
 ``("agents", "covered_window")`` bool ``[B, N, W, W]`` (``covered_once``: the cells of the window
-holding a target at ``t`` that the team already covered).
+holding a target at ``t`` that the team already covered) and ``("agents", "covered_history")``
+``[B, N, H, W, W]`` (moving with ``covered_once``: ``window_history`` restricted to the targets the
+team has covered before ``t``, channel ``h`` at their cells of step ``t - H + 1 + h``, in the same
+frame; its last channel is ``covered_window``). ``window_history - covered_history`` is the
+history of the targets still to cover: what a DMP should read (:class:`~d2coplan.rl.D2CoPlanNet`).
+It is past observation only: the team saw those targets in its windows and knows which of them it
+covered, which assumes it tracks target identities across steps (the env's identities).
 ``obs="flat"``: ``("agents", "observation")`` float ``[B, N, D]``, the window channels
 (history or window, then covered) flattened, then ``position / (G - 1)``; see
 :func:`split_observation`. ``obs="map"``: ``("agents", "local_map")`` float ``[B, N, G, G]``,
@@ -154,6 +160,8 @@ def make_specs(env: Any) -> None:
             agents["window_history"] = targets_spec((b, n, h, w, w))
         if cov:
             agents["covered_window"] = targets_spec((b, n, w, w))
+        if cov and moving:
+            agents["covered_history"] = targets_spec((b, n, h, w, w))
     elif env.obs == "flat":
         d = flat_size(env.world, cov)
         agents["observation"] = Bounded(0.0, top, shape=(b, n, d), dtype=torch.float32, device=dev)
@@ -204,17 +212,29 @@ def make_specs(env: Any) -> None:
     )
 
 
-def window_history(env: Any) -> torch.Tensor:
+def window_history(env: Any, occ_hist: torch.Tensor | None = None) -> torch.Tensor:
     """Each robot's last ``H`` observations in the frame of its current cell: target counts
     ``[B, N, H, W, W]`` (channel ``k``: targets of step ``t - H + 1 + k`` inside that step's
-    window)."""
+    window) of the env's maps ``[B, H, G, G]``, or of ``occ_hist`` (same shape) when given."""
     s = env._state
     b, n, h = env.num_envs, env.n_robots, env.world.history
     w, half = env.window, env.half
-    crops = crop_windows(s["occ_hist"], s["robots"], half)  # [B, N, H, W, W]
+    occ = s["occ_hist"] if occ_hist is None else occ_hist
+    crops = crop_windows(occ, s["robots"], half)  # [B, N, H, W, W]
     d = (s["robots"][:, :, None] - s["pos_hist"]).clamp(-w, w)  # p_t - p_k, [B, N, H, 2]
     masks = crop_windows(env._plus_canvas[None], (d + w + half).reshape(1, -1, 2), half)
     return crops * masks.view(b, n, h, w, w)
+
+
+def covered_history(env: Any) -> torch.Tensor:
+    """:func:`window_history` of the targets covered before ``t`` only (moving, ``covered_once``):
+    counts ``[B, N, H, W, W]``, each such target at its cell of step ``t - H + 1 + k``."""
+    s, h = env._state, env.world.history
+    done = s["valid"] & s["covered"]
+    steps = [s["tau"] - (h - 1 - k) for k in range(h)]
+    return window_history(
+        env, torch.stack([env._counts(env._positions_at(s, t), done) for t in steps], 1)
+    )
 
 
 def agent_maps(
@@ -249,6 +269,8 @@ def agent_maps(
                 out["window_history"] = hist
             if cov_win is not None:
                 out["covered_window"] = cov_win
+                if w.moving:
+                    out["covered_history"] = covered_history(env)
         else:
             if cov_win is not None:
                 chans.append(cov_win[:, :, None])

@@ -194,6 +194,18 @@ class DMP(nn.Module):
         )
 
 
+def reach_mask(window: torch.Tensor, speed: int) -> torch.Tensor:
+    """Cells within ``speed`` (Chebyshev) of a cell holding a target in ``window`` (``[n, W, W]``
+    counts or bool): bool ``[n, 1, W, W]``, the cells a seen target can occupy one step later
+    (SPEC "Moving targets": each velocity component is at most ``speed``; reflection keeps it)."""
+    if isinstance(speed, bool) or not isinstance(speed, int) or speed < 0:
+        raise ValueError(f"speed={speed!r} is out of range; allowed: an int >= 0")
+    if window.dim() != 3:
+        raise ValueError(f"reach_mask expects windows [n, W, W], got {tuple(window.shape)}")
+    seen = (window > 0).float()[:, None]
+    return F.max_pool2d(seen, 2 * speed + 1, stride=1, padding=speed) > 0
+
+
 def occupancy_probability(logits: torch.Tensor, window: torch.Tensor | None = None) -> torch.Tensor:
     """Softmax probability of the occupied class, ``[n, 1, G, G]``; zero outside bool ``window``
     (``[n, 1, G, G]`` or ``[n, G, G]``) when given."""

@@ -11,10 +11,12 @@
   convolution gets that channel with zero weights (:func:`widen_model`), so at init the actor's
   logits -- and its greedy actions -- are the imitation planner's.
 * For moving targets :class:`D2CoPlanNet` may hold a DMP (a regime run's ``dmp.pt`` + ``planner.pt``
-  pair): it then reads ``("agents", "window_history")``, the DMP predicts each robot's next-step
-  occupancy on its window (:meth:`~d2coplan.nn.dmp.DMP.occupancy_window`, masked to the plus
-  window) and that is channel 0 (minus what the team covered, with ``covered_once``): at init the
-  regime's DMP -> planner chain on what each robot observes.
+  pair): it then reads ``("agents", "window_history")`` (with ``covered_once`` minus
+  ``("agents", "covered_history")``: only the targets still to cover), the DMP predicts each
+  robot's next-step occupancy on its window (:meth:`~d2coplan.nn.dmp.DMP.occupancy_window`, masked
+  to the plus window), kept where a target the robot sees can be one step later
+  (:func:`~d2coplan.nn.dmp.reach_mask`, ``reach=True``), and that is channel 0: the regime's DMP ->
+  planner chain on what each robot observes (exactly, with ``reach=False`` and no covered_once).
 * :func:`make_critic`: per-robot features (pooled windows, position, time) into TorchRL's
   :class:`~torchrl.modules.MultiAgentMLP`, ``centralized=True`` (MAPPO) or per robot (IPPO).
 """
@@ -30,6 +32,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
 
+from ..nn.dmp import reach_mask
 from ..nn.encoder import CropMapEncoder
 from ..nn.model import D2CoPlan
 from ..world import WorldConfig, to_edge_index
@@ -38,6 +41,7 @@ from ..world.windows import plus_mask
 WINDOW_KEY = ("agents", "window")
 HISTORY_KEY = ("agents", "window_history")
 COVERED_KEY = ("agents", "covered_window")
+COVERED_HISTORY_KEY = ("agents", "covered_history")
 POSITION_KEY = ("agents", "position")
 SHIFT_KEY = ("agents", "graph_shift")
 LOGITS_KEY = ("agents", "logits")
@@ -102,9 +106,12 @@ class D2CoPlanNet(nn.Module):
     input); with ``covered_channel`` channel 1 is ``covered`` (zeros when no covered window is given).
 
     With a ``dmp`` (moving targets; ``world`` needed) ``window`` is the history
-    ``("agents", "window_history")`` ``[..., N, H, W, W]`` of target counts, and channel 0 is the
-    DMP's next-step occupancy probability on the plus window, zero where the team already covered.
-    ``train_dmp=False`` freezes the DMP (its weights stay bit for bit).
+    ``("agents", "window_history")`` ``[..., N, H, W, W]`` of target counts, ``covered_history`` (same
+    shape, ``covered_once``) the covered targets in it, and channel 0 is the DMP's next-step
+    occupancy probability on the plus window from the history of the uncovered targets only, zero
+    (``reach``) farther than ``world.max_speed`` from every uncovered target of the window at ``t``.
+    (The design card's DMP gives an empty history ~0.23 on every cell: without ``reach`` a window
+    emptied by covering looked worth covering.) ``train_dmp=False`` freezes the DMP (bit for bit).
     """
 
     def __init__(
@@ -114,6 +121,7 @@ class D2CoPlanNet(nn.Module):
         dmp: nn.Module | None = None,
         world: WorldConfig | None = None,
         train_dmp: bool = False,
+        reach: bool = True,
     ) -> None:
         super().__init__()
         want = 2 if covered_channel else 1
@@ -124,7 +132,7 @@ class D2CoPlanNet(nn.Module):
             )
         self.model = no_dropout(model)
         self.covered_channel = bool(covered_channel)
-        self.dmp, self.grid = dmp, None
+        self.dmp, self.grid, self.reach, self.speed = dmp, None, bool(reach), 0
         if dmp is not None:
             if world is None or not world.moving:
                 raise ValueError("a DMP reads target histories: it needs a world with moving=true")
@@ -134,7 +142,7 @@ class D2CoPlanNet(nn.Module):
                     f"{world.history}"
                 )
 
-            self.grid = int(world.grid)
+            self.grid, self.speed = int(world.grid), int(world.max_speed)
             self.register_buffer("plus", plus_mask(world), persistent=False)
             dmp.requires_grad_(bool(train_dmp))
 
@@ -144,20 +152,32 @@ class D2CoPlanNet(nn.Module):
         position: torch.Tensor,
         graph_shift: torch.Tensor,
         covered: torch.Tensor | None = None,
+        covered_history: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Logits float ``[..., N, A]`` (see the class docstring for the inputs' shapes)."""
         lead, n, w = position.shape[:-2], position.shape[-2], window.shape[-1]
         m = position[..., 0, 0].numel()
+        if self.dmp is not None and covered is not None and covered_history is None:
+            raise ValueError(
+                "with covered_once a DMP reads the uncovered history: pass covered_history "
+                "(('agents', 'covered_history'), [..., N, H, W, W])"
+            )
         if self.dmp is None:
             now = window.reshape(m, n, w, w).bool()
         else:
             hist = window.reshape(m * n, -1, w, w).float()
+            if covered_history is not None:
+                hist = (hist - covered_history.reshape(hist.shape).float()).clamp_min(0)
             cells = position.reshape(m * n, 2).round().long()
-            now = self.dmp.occupancy_window(hist, cells, self.grid, self.plus).view(m, n, w, w)
+            p = self.dmp.occupancy_window(hist, cells, self.grid, self.plus)
+            if self.reach:
+                p = p * reach_mask(hist[:, -1], self.speed)
+            now = p.view(m, n, w, w)
         chans = [now]
         if covered is not None:
             cov = covered.reshape(m, n, w, w).bool()
-            chans[0] = now & ~cov if now.dtype == torch.bool else now * ~cov
+            if self.dmp is None:  # the DMP's input already holds the uncovered targets only
+                chans[0] = now & ~cov
         if self.covered_channel:
             chans.append(cov if covered is not None else torch.zeros_like(now, dtype=torch.bool))
         x = torch.stack([c.float() for c in chans], dim=2).reshape(m * n, len(chans), w, w)
@@ -173,9 +193,11 @@ class D2CoPlanNet(nn.Module):
 
 def actor_in_keys(covered_once: bool, history: bool = False) -> list[Any]:
     """The env keys the actor reads, in :meth:`D2CoPlanNet.forward`'s argument order
-    (``window_history`` instead of ``window`` for a net with a DMP)."""
+    (``window_history`` instead of ``window`` for a net with a DMP, plus ``covered_history``)."""
     keys: list[Any] = [HISTORY_KEY if history else WINDOW_KEY, POSITION_KEY, SHIFT_KEY]
-    return [*keys, COVERED_KEY] if covered_once else keys
+    if not covered_once:
+        return keys
+    return [*keys, COVERED_KEY, COVERED_HISTORY_KEY] if history else [*keys, COVERED_KEY]
 
 
 def make_actor(net: D2CoPlanNet, covered_once: bool) -> Any:
@@ -302,10 +324,12 @@ def imitation_net(
     seed: int = 0,
     dmp: nn.Module | None = None,
     train_dmp: bool = False,
+    reach: bool = True,
 ) -> D2CoPlanNet:
     """The actor's network: ``model`` (an imitation D2CoPlan, widened for the covered channel)
     or, with ``model=None``, a fresh crop-encoder D2CoPlan (``init=scratch``) seeded by ``seed``;
-    behind a copy of ``dmp`` when given (moving targets: a regime run's DMP + planner pair)."""
+    behind a copy of ``dmp`` when given (moving targets: a regime run's DMP + planner pair;
+    ``reach``: see :class:`D2CoPlanNet`)."""
     if model is None:
         import functools
 
@@ -330,4 +354,4 @@ def imitation_net(
         import copy
 
         dmp = copy.deepcopy(dmp).eval()
-    return D2CoPlanNet(model, channel, dmp=dmp, world=world, train_dmp=train_dmp)
+    return D2CoPlanNet(model, channel, dmp=dmp, world=world, train_dmp=train_dmp, reach=reach)

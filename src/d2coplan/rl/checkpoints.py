@@ -62,14 +62,22 @@ def load_rl_planner(path: str | Path) -> tuple[D2CoPlanNet, dict]:
         dmp = DMP.from_spec(extra["dmp_spec"], source=f"checkpoint {path}")
         load_state_dict_checked(dmp, dmp_state, source=f"checkpoint {path} (its DMP)")
         world = WorldConfig.from_dict(extra["world"])
-    net = D2CoPlanNet(model.eval(), bool(extra["covered_channel"]), dmp=dmp, world=world)
+    reach = bool(extra.get("dmp_reach", False))  # written since the reach mask (earlier: none)
+    net = D2CoPlanNet(
+        model.eval(), bool(extra["covered_channel"]), dmp=dmp, world=world, reach=reach
+    )
     return net.eval(), extra
 
 
 def save_rl_planner(path: Path, net: D2CoPlanNet, extra: dict) -> Path:
     """Write the actor's network (and its DMP, keys ``dmp.*``) as an ``rl_planner`` checkpoint."""
     state = {k: v.detach().cpu() for k, v in net.model.state_dict().items()}
-    extra = {**extra, "covered_channel": net.covered_channel, "dmp_spec": None}
+    extra = {
+        **extra,
+        "covered_channel": net.covered_channel,
+        "dmp_spec": None,
+        "dmp_reach": net.reach,
+    }
     if net.dmp is not None:
         state |= {f"dmp.{k}": v.detach().cpu() for k, v in net.dmp.state_dict().items()}
         extra["dmp_spec"] = net.dmp.spec
