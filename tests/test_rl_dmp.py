@@ -13,11 +13,13 @@ from d2coplan.data.moving import episodes_to_batch
 from d2coplan.envs import CoverageEnv
 from d2coplan.nn.checkpoint import save_checkpoint, write_checkpoint
 from d2coplan.nn.dmp import DMP, DMPPlanner
+from d2coplan.planners import make_planner
 from d2coplan.rl.actor import GreedyPolicy, imitation_net
+from d2coplan.rl.belief import BeliefPolicy, chain_map
 from d2coplan.rl.checkpoints import imitation_files, load_rl_planner
 from d2coplan.rl.env import make_env
 from d2coplan.rl.ppo import PLANNER, train_rl
-from d2coplan.world import local_map_masks, to_edge_index
+from d2coplan.world import Scenes, local_map_masks, to_edge_index
 from d2coplan.world.motion import sample_episodes
 from d2coplan.world.windows import window_half, windows_to_maps
 from rl_helpers import WORLD, tiny_model, tiny_rl_config
@@ -170,4 +172,37 @@ def test_closed_loop_from_the_command_line_config(tmp_path, one_thread):
         "N=4, static, T=2, covered_once=False",
         "N=4, moving, T=2, covered_once=False",
     ]
-    assert all(set(r["mean"]) == {"dg", "imitation"} for r in out["results"])
+    static, moving = out["results"]
+    assert set(static["mean"]) == {"dg", "imitation"}
+    assert set(moving["mean"]) == {"dg", "imitation", "dmp_dg"}  # DG on the same DMP's belief
+
+
+@pytest.mark.parametrize("covered_once", [False, True])
+def test_dg_on_the_dmp_belief_equals_a_loop_over_robots_and_cells(covered_once, one_thread):
+    """BeliefPolicy: every robot believes a target where the chain's map exceeds the threshold;
+    DG plans on the cells some robot believes (a loop placing each window on the grid)."""
+    dmp = tiny_dmp(1)
+    env = CoverageEnv(
+        num_envs=2, n_robots=4, world=MOVING, max_steps=4, covered_once=covered_once, seed=6
+    )
+    net = imitation_net(tiny_model(), MOVING, covered_once, dmp=dmp)
+    dg = make_planner("dg", MOVING)
+    policy = BeliefPolicy(dg, dmp, MOVING, covered_once, threshold=0.3)
+    td = env.reset()
+    h, g, believed = window_half(MOVING), MOVING.grid, 0
+    for _ in range(3):
+        pos = td["agents", "position"].long()
+        hist = td["agents", "window_history"].reshape(8, MOVING.history, 2 * h + 1, -1)
+        cov = td["agents", "covered_history"] if covered_once else None
+        p = chain_map(dmp, hist, pos.reshape(8, 2), MOVING, cov, plus=net.plus)
+        p = p.view(2, 4, 2 * h + 1, -1)
+        known = torch.zeros(2, g, g, dtype=torch.bool)
+        for e, i, u, v in (p > 0.3).nonzero().tolist():
+            r, c = int(pos[e, i, 0]) - h + u, int(pos[e, i, 1]) - h + v
+            known[e, r, c] = True  # the chain's map is zero off the grid
+        believed += int(known.sum())
+        want = dg(Scenes(targets=known, robots=pos, batch_size=[2]))
+        got = policy(td.clone())["agents", "action"]
+        assert torch.equal(got, want)
+        td = env.step(td.set(("agents", "action"), got))["next"]
+    assert believed > 0

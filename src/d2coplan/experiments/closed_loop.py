@@ -21,8 +21,10 @@ With ``covered_once`` the Expert plans on ``("privileged", "uncovered_targets")`
 both D2CoPlans read only ``("agents", ...)`` keys (their windows drop what the team covered; the
 RL actor also sees the covered window). On moving targets the imitation planner reads the current
 window, or, with ``evaluate.dmp_checkpoint`` (a regime run's ``dmp.pt``, its ``planner.pt`` as
-``planner.checkpoint``), the DMP's prediction on each robot's window; an RL planner fine-tuned
-behind a DMP runs on moving settings only.
+``planner.checkpoint``), the DMP's prediction on each robot's window (the chain,
+:func:`~d2coplan.rl.belief.chain_map`), and then ``dmp_dg`` runs too: DG on the same DMP's belief
+(:class:`~d2coplan.rl.belief.BeliefPolicy`, threshold ``mapper.threshold``, else 0.5), next to DG
+on the true windows; an RL planner fine-tuned behind a DMP runs on moving settings only.
 """
 
 from __future__ import annotations
@@ -47,9 +49,10 @@ from ..files import atomic_write_text
 from ..nn import read_checkpoint
 from ..paths import resolve_checkpoint, resolve_path
 from ..pipeline import world_of
-from ..planners import check_world
+from ..planners import check_world, make_planner
 from ..regimes.run import load_dmp
 from ..rl.actor import GreedyPolicy, imitation_net
+from ..rl.belief import BeliefPolicy
 from ..rl.checkpoints import load_imitation, load_rl_planner
 from ..world import WorldConfig
 from .closed_loop_config import PLANNERS, ClosedLoopConfig, closed_loop_options
@@ -68,12 +71,15 @@ def _learned(cfg: Any, world: WorldConfig, opts: ClosedLoopConfig, cov: bool) ->
 
     out: dict[str, Any] = {}
     path = getattr(getattr(cfg, "planner", None), "checkpoint", None)  # typed Config or mapping
+    use_dmp = world.moving and opts.dmp_checkpoint
+    dmp = load_dmp(resolve_path(opts.dmp_checkpoint)) if use_dmp else None
     if "imitation" in opts.planners and path:
         trusted = getattr(cfg.planner, "trusted_modules", ())
         model = load_imitation(resolve_checkpoint(path), world, trusted)
-        use_dmp = world.moving and opts.dmp_checkpoint
-        dmp = load_dmp(resolve_path(opts.dmp_checkpoint)) if use_dmp else None
         out["imitation"] = imitation_policy(model, world, cov, dmp)
+    if dmp is not None and ("dmp_dg" in opts.planners or "imitation" in out):
+        threshold = float(getattr(getattr(cfg, "mapper", None), "threshold", 0.5))
+        out["dmp_dg"] = BeliefPolicy(make_planner("dg", world), dmp, world, cov, threshold)
     if "rl" in opts.planners and opts.rl_checkpoint:
         net, _ = load_rl_planner(resolve_path(opts.rl_checkpoint))
         if net.dmp is None or world.moving:
@@ -118,6 +124,12 @@ def check_learned(cfg: Any, world: WorldConfig, opts: ClosedLoopConfig) -> None:
                 f"{source} was fine-tuned behind a DMP, so it runs on moving targets only, and "
                 f"evaluate.moving={opts.moving}; allowed: a list holding true"
             )
+    if "dmp_dg" in opts.planners and not opts.dmp_checkpoint:
+        raise ValueError(
+            "evaluate.planners holds dmp_dg but evaluate.dmp_checkpoint is not set; set "
+            "evaluate.dmp_checkpoint=PATH (a regime run's dmp.pt) or drop dmp_dg from "
+            f"evaluate.planners={opts.planners}"
+        )
     if opts.dmp_checkpoint:
         load_dmp(resolve_path(opts.dmp_checkpoint))  # a damaged file fails here, not mid-run
 
@@ -296,7 +308,7 @@ def coverage_figure(
     fig = Figure(figsize=(3.6 * cols, 3.0 * rows), layout="constrained")
     axes = fig.subplots(rows, cols, squeeze=False)
     colors = {"random": "#999999", "dg": "#7b5ea7", "expert": "#2e7d32"}
-    colors |= {"imitation": "#1f6fa8", "rl": "#b03a2e"}
+    colors |= {"imitation": "#1f6fa8", "rl": "#b03a2e", "dmp_dg": "#c08a00"}
     for ax, (setting, per) in zip(axes.flat, curves.items(), strict=False):
         for name, c in per.items():
             ax.plot(range(1, len(c) + 1), c, color=colors.get(name), label=name, lw=1.3)

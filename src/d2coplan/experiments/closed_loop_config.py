@@ -8,7 +8,9 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-PLANNERS = ("random", "dg", "expert", "imitation", "rl")
+PLANNERS = ("random", "dg", "expert", "imitation", "rl", "dmp_dg")
+"""``dmp_dg``: DG on the belief of ``evaluate.dmp_checkpoint``'s DMP (moving settings); it runs with
+the DMP chain (``imitation`` behind the DMP) without being listed."""
 SETTING_KEYS = ("n_robots", "steps", "moving", "covered_once")
 
 
@@ -64,7 +66,8 @@ class ClosedLoopConfig:
     """The ``evaluate`` node of ``experiment=closed_loop`` (unknown keys raise)."""
 
     kind: str = "closed_loop"
-    planners: list[str] = field(default_factory=lambda: list(PLANNERS))
+    # dmp_dg is left out: it needs dmp_checkpoint, and runs with the DMP chain without being listed
+    planners: list[str] = field(default_factory=lambda: [p for p in PLANNERS if p != "dmp_dg"])
     episodes: int = 64  # seeded episodes per setting (the same for every planner)
     # team sizes of the cross product n_robots x moving x covered_once x steps ([]: none)
     n_robots: list[int] = field(default_factory=lambda: [20])

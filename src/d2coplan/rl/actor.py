@@ -32,11 +32,11 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
 
-from ..nn.dmp import reach_mask
 from ..nn.encoder import CropMapEncoder
 from ..nn.model import D2CoPlan
 from ..world import WorldConfig, to_edge_index
 from ..world.windows import plus_mask
+from .belief import chain_map
 
 WINDOW_KEY = ("agents", "window")
 HISTORY_KEY = ("agents", "window_history")
@@ -132,7 +132,7 @@ class D2CoPlanNet(nn.Module):
             )
         self.model = no_dropout(model)
         self.covered_channel = bool(covered_channel)
-        self.dmp, self.grid, self.reach, self.speed = dmp, None, bool(reach), 0
+        self.dmp, self.world, self.reach = dmp, world, bool(reach)
         if dmp is not None:
             if world is None or not world.moving:
                 raise ValueError("a DMP reads target histories: it needs a world with moving=true")
@@ -141,8 +141,6 @@ class D2CoPlanNet(nn.Module):
                     f"the DMP reads {dmp.in_channels} history channels but world.history="
                     f"{world.history}"
                 )
-
-            self.grid, self.speed = int(world.grid), int(world.max_speed)
             self.register_buffer("plus", plus_mask(world), persistent=False)
             dmp.requires_grad_(bool(train_dmp))
 
@@ -165,13 +163,8 @@ class D2CoPlanNet(nn.Module):
         if self.dmp is None:
             now = window.reshape(m, n, w, w).bool()
         else:
-            hist = window.reshape(m * n, -1, w, w).float()
-            if covered_history is not None:
-                hist = (hist - covered_history.reshape(hist.shape).float()).clamp_min(0)
-            cells = position.reshape(m * n, 2).round().long()
-            p = self.dmp.occupancy_window(hist, cells, self.grid, self.plus)
-            if self.reach:
-                p = p * reach_mask(hist[:, -1], self.speed)
+            hist, cells = window.reshape(m * n, -1, w, w), position.reshape(m * n, 2).round().long()
+            p = chain_map(self.dmp, hist, cells, self.world, covered_history, self.reach, self.plus)
             now = p.view(m, n, w, w)
         chans = [now]
         if covered is not None:

@@ -4,7 +4,7 @@ defaults:
   - _self_
 
 kind: closed_loop  # experiment module d2coplan.experiments.closed_loop
-planners: [random, dg, expert, imitation, rl]  # imitation needs planner.checkpoint, rl evaluate.rl_checkpoint
+planners: [random, dg, expert, imitation, rl]  # imitation needs planner.checkpoint, rl evaluate.rl_checkpoint; dmp_dg (DG on the DMP belief) runs with evaluate.dmp_checkpoint
 episodes: 64  # seeded episodes per setting (the same for every planner)
 # Settings, in this order: the cross product n_robots x moving x covered_once x steps, then each
 # entry of settings. A setting's episodes depend on its n_robots and on episodes and seed only.
