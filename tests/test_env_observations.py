@@ -181,7 +181,19 @@ def test_flat_observation_splits_back_into_windows(world: WorldConfig, covered_o
             assert torch.equal(parts["window_history"], tw["agents", "window_history"])
         if covered_once:
             assert torch.equal(parts["covered_window"], tw["agents", "covered_window"])
-        assert set(parts) == set(tw["agents"].keys()) - {"adjacency", "graph_shift", "reward"}
+        agents = set(tw["agents"].keys()) - {"adjacency", "graph_shift", "reward"}
+        assert set(parts) == agents | {"time_left"}
+
+
+def test_flat_observation_carries_the_time_left() -> None:
+    """issue 20: the flat layout had no time, so a critic on it could not see the episode's end."""
+    b, n, steps = 3, 4, 5
+    env = make_env(SMALL, "flat", num_envs=b, n_robots=n, max_steps=steps)
+    for t, td in enumerate(episode(env, random_actions(steps, b, n, seed=3))):
+        left = split_observation(SMALL, td["agents", "observation"], False)["time_left"]
+        assert left.shape == (b, n, 1) and int(td["time"][0, 0]) == t  # steps counted by hand
+        torch.testing.assert_close(left, torch.full((b, n, 1), (steps - t) / steps))
+    assert float(left.max()) == 0.0  # the last observation: the episode is over
 
 
 # --------------------------------------------------------------------------- the covered channel

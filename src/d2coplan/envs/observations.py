@@ -9,7 +9,8 @@ Observations (``obs=``) -- every option carries the same world, only its layout 
   reads (``local_window``) and 1/3.6 of the full map's cells at paper values, stored as bool
   (1 byte) instead of float (4 bytes): hence the default.
 * ``"flat"``: the same window channels, flattened and cast to float, with the normalised position
-  appended: one ``("agents", "observation")`` vector per robot for MLP learners.
+  and the time left in the episode appended: one ``("agents", "observation")`` vector per robot
+  for MLP learners (the time left lets a critic see the episode's end).
 * ``"map"``: today's full ``G x G`` float local maps (kept so nothing that used them breaks).
 
 Moving-target history windows are in the frame of the robot's *current* cell (channel ``h`` = the
@@ -23,8 +24,8 @@ window), ``("agents", "window_history")`` bool ``[B, N, H, W, W]`` (moving) and
 ``("agents", "covered_window")`` bool ``[B, N, W, W]`` (``covered_once``: the cells of the window
 holding a target at ``t`` that the team already covered).
 ``obs="flat"``: ``("agents", "observation")`` float ``[B, N, D]``, the window channels
-(history or window, then covered) flattened, then ``position / (G - 1)``; see
-:func:`split_observation`. ``obs="map"``: ``("agents", "local_map")`` float ``[B, N, G, G]``,
+(history or window, then covered) flattened, then ``position / (G - 1)``, then the time left
+``1 - time / max_steps`` (1 at reset, 0 at the episode's end); see :func:`split_observation`. ``obs="map"``: ``("agents", "local_map")`` float ``[B, N, G, G]``,
 ``("agents", "local_map_history")`` float ``[B, N, H, G, G]`` (moving) and
 ``("agents", "covered_map")`` float ``[B, N, G, G]`` (``covered_once``).
 """
@@ -93,9 +94,14 @@ def flat_channels(world: WorldConfig, covered_once: bool) -> int:
     return (int(world.history) if world.moving else 1) + int(covered_once)
 
 
+FLAT_TAIL = 3
+"""Entries after the window channels in a flat observation: ``position / (G - 1)`` (2), time left."""
+
+
 def flat_size(world: WorldConfig, covered_once: bool) -> int:
-    """Length ``D = C W^2 + 2`` of a robot's flat observation (window channels, then position)."""
-    return flat_channels(world, covered_once) * window_size(world) ** 2 + 2
+    """Length ``D = C W^2 + 3`` of a robot's flat observation (window channels, position, time
+    left)."""
+    return flat_channels(world, covered_once) * window_size(world) ** 2 + FLAT_TAIL
 
 
 def split_observation(
@@ -103,7 +109,8 @@ def split_observation(
 ) -> dict[str, torch.Tensor]:
     """Undo the flat layout: ``[..., D]`` -> ``window``/``window_history``/``covered_window``
     ``[..., (H,) W, W]`` (bool; target counts of :func:`~d2coplan.world.count_dtype` for moving
-    targets) and ``position`` float ``[..., 2]`` cells."""
+    targets), ``position`` float ``[..., 2]`` cells and ``time_left`` float ``[..., 1]``
+    (``1 - time / max_steps``)."""
     w, h = window_size(world), int(world.history)
     c = flat_channels(world, covered_once)
     lead = observation.shape[:-1]
@@ -117,7 +124,8 @@ def split_observation(
         out["window"] = chans[..., 0, :, :]
     if covered_once:
         out["covered_window"] = chans[..., -1, :, :]
-    out["position"] = observation[..., -2:] * max(int(world.grid) - 1, 1)
+    out["position"] = observation[..., -3:-1] * max(int(world.grid) - 1, 1)
+    out["time_left"] = observation[..., -1:]
     return out
 
 
@@ -254,5 +262,7 @@ def agent_maps(
                 chans.append(cov_win[:, :, None])
             flat = torch.cat(chans, dim=2).flatten(2).float()
             pos = robots.float() / max(w.grid - 1, 1)
-            out["observation"] = torch.cat([flat, pos], dim=-1)
+            left = (1.0 - s["time"].float() / env.max_steps).clamp(0.0, 1.0)  # [B]
+            left = left[:, None, None].expand(-1, pos.shape[1], 1)
+            out["observation"] = torch.cat([flat, pos, left], dim=-1)
     return out
