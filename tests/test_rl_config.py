@@ -47,6 +47,10 @@ def test_closed_loop_preset_selects_the_experiment(hydra_conf):
         ("ppo.reward_scale=-5", r"ppo\.reward_scale=-5\.0 .*allowed: finite and > 0, or 0"),
         ("ppo.clip=nan", r"ppo\.clip=nan .*allowed: \(0, 1\)"),
         ("ppo.critic_warmup=-1", r"ppo\.critic_warmup=-1 .*allowed: >= 0"),
+        ("ppo.kl_weight=-1", r"ppo\.kl_weight=-1\.0 is out of range; allowed: finite and >= 0"),
+        ("ppo.kl_weight=inf", r"ppo\.kl_weight=inf is out of range; allowed: finite and >= 0"),
+        ("ppo.bc_weight=nan", r"ppo\.bc_weight=nan is out of range; allowed: finite and >= 0"),
+        ("ppo.bc_weight=-0.5", r"ppo\.bc_weight=-0\.5 is out of range; allowed: finite and >= 0"),
         ("stop_after=-3", r"stop_after=-3 is out of range; allowed: >= 1 or null"),
         ("eval_episodes=-5", r"eval_episodes=-5 is out of range; allowed: >= 0"),
         ("eval_curve_episodes=0", r"eval_curve_episodes=0 .*allowed: >= 1"),
@@ -75,6 +79,13 @@ def test_scratch_with_a_checkpoint_is_refused_instead_of_ignoring_it(hydra_conf)
             compose(["init=scratch", "checkpoint=/nonexistent.pt"], config_name="rl")
         )
     assert OmegaConf.to_object(compose(["init=scratch"], config_name="rl")).init == "scratch"
+    with pytest.raises(Exception, match=r"ppo\.kl_weight=0\.1 pulls .*init=scratch has none"):
+        OmegaConf.to_object(compose(["init=scratch", "ppo.kl_weight=0.1"], config_name="rl"))
+    ok = compose(["checkpoint=x.pt", "ppo.kl_weight=0.1", "ppo.bc_weight=2"], config_name="rl")
+    assert (OmegaConf.to_object(ok).ppo.kl_weight, OmegaConf.to_object(ok).ppo.bc_weight) == (
+        0.1,
+        2,
+    )
 
 
 def test_rl_loads_the_imitation_checkpoint_with_the_trusted_modules(tmp_path, monkeypatch) -> None:

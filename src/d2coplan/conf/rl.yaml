@@ -31,6 +31,8 @@ ppo:  # ClipPPOLoss + GAE + Adam
   critic_warmup: 3  # first iterations train the critic only
   reward_scale: 0.0  # 0: 1 / (n_robots * world.step) for team rewards
   normalize_advantage: true  # ClipPPOLoss normalize_advantage
+  kl_weight: 0.0  # loss_kl = w * KL(imitation || policy), per robot, averaged (0: none)
+  bc_weight: 0.0  # loss_bc = w * cross-entropy to the imitation planner's argmax (0: none)
 eval_episodes: 48  # final greedy evaluation: RL vs imitation, DG, Expert on the same episodes
 eval_every: 10  # greedy evaluation every k iterations for the learning curve (0: never)
 eval_curve_episodes: 8  # episodes of that evaluation

@@ -78,6 +78,8 @@ class PPOConfig:
     critic_warmup: int = 3  # first iterations train the critic only
     reward_scale: float = 0.0  # reward multiplier for the loss (0: 1 / (n_robots * world.step))
     normalize_advantage: bool = True  # ClipPPOLoss normalize_advantage
+    kl_weight: float = 0.0  # loss_kl = w * KL(imitation || policy) per robot (0: none)
+    bc_weight: float = 0.0  # loss_bc = w * CE(policy, imitation's argmax) per robot (0: none)
 
     def __post_init__(self) -> None:
         _int("ppo.epochs", self.epochs, 1)
@@ -93,6 +95,8 @@ class PPOConfig:
         _real("ppo.reward_scale", self.reward_scale, lambda v: v >= 0,
               "finite and > 0, or 0 for 1 / (n_robots * world.step)")  # fmt: skip
         _bool("ppo.normalize_advantage", self.normalize_advantage)
+        _real("ppo.kl_weight", self.kl_weight, lambda v: v >= 0, "finite and >= 0 (0: no term)")
+        _real("ppo.bc_weight", self.bc_weight, lambda v: v >= 0, "finite and >= 0 (0: no term)")
 
 
 @dataclass
@@ -138,6 +142,14 @@ class RLConfig:
             raise ValueError(
                 f"init=scratch starts from random weights, so checkpoint={self.checkpoint} would be "
                 "ignored; allowed: checkpoint=null with init=scratch, or init=imitation"
+            )
+        anchor = {k: getattr(self.ppo, k) for k in ("kl_weight", "bc_weight")}
+        if self.init == "scratch" and any(v > 0 for v in anchor.values()):
+            bad = ", ".join(f"ppo.{k}={v}" for k, v in anchor.items() if v > 0)
+            raise ValueError(
+                f"{bad} pulls the policy towards the imitation planner, but init=scratch has "
+                "none; allowed: ppo.kl_weight=0 and ppo.bc_weight=0 with init=scratch, or "
+                "init=imitation"
             )
         for key in ("covered_once", "train_dmp", "progress", "resume"):
             _bool(key, getattr(self, key))

@@ -2,9 +2,11 @@
 
 One iteration: TorchRL's ``Collector`` rolls the ``ProbabilisticActor`` out in a
 ``TransformedEnv(CoverageEnv, RewardSum + RewardScaling)`` for ``num_envs`` whole episodes
-(``reset_at_each_iter``), ``GAE`` computes advantages with the critic, and ``ClipPPOLoss`` is
-optimised for ``ppo.epochs`` over minibatches drawn by a ``ReplayBuffer`` with
-``SamplerWithoutReplacement``. Episodes are of fixed length, so the end of an episode is terminal
+(``reset_at_each_iter``), ``GAE`` computes advantages with the critic, and ``ClipPPOLoss`` (as
+:class:`~d2coplan.rl.loss.AnchoredPPOLoss`: with ``ppo.kl_weight`` / ``ppo.bc_weight`` also a
+pull towards a frozen copy of the imitation start) is optimised for ``ppo.epochs`` over
+minibatches drawn by a ``ReplayBuffer`` with ``SamplerWithoutReplacement``; the first
+``ppo.critic_warmup`` iterations train the critic only. Episodes are of fixed length, so the end of an episode is terminal
 for GAE (the critic sees the time left).
 
 Determinism and resume: iteration ``i`` reseeds the env and torch's global RNG (sampling,
@@ -38,9 +40,6 @@ from ..run_config import RL_RESUME_MAY_CHANGE, config_diff
 from ..training.loggers import LOG_DIR, make_logger
 from ..world import WorldConfig
 from .actor import (
-    ACTION_KEY,
-    LOG_PROB_KEY,
-    VALUE_KEY,
     GreedyPolicy,
     imitation_net,
     make_actor,
@@ -57,6 +56,7 @@ from .env import (
     reward_scale,
     team_coverage,
 )
+from .loss import ACTOR_TERMS, LOGGED, frozen_copy, make_loss
 from .report import final_evaluation, learning_curve
 
 LAST, PLANNER, METRICS, CURVE = LAST_FILE, RL_PLANNER_FILE, METRICS_FILE, CURVE_FILE
@@ -105,7 +105,7 @@ def train_rl(cfg: RLConfig, out_dir: str | Path) -> dict[str, Any]:
     """Run PPO fine-tuning; returns the metrics written to ``metrics.json``."""
     from torchrl.collectors import Collector
     from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
-    from torchrl.objectives import ClipPPOLoss, ValueEstimators
+    from torchrl.objectives import ValueEstimators
 
     warnings.filterwarnings("ignore", message="You requested advantage normalization")
 
@@ -132,23 +132,10 @@ def train_rl(cfg: RLConfig, out_dir: str | Path) -> dict[str, Any]:
     scale = reward_scale(cfg, world)
     env = make_env(cfg, world, cfg.collector.num_envs, cfg.seed, scale)
     p = cfg.ppo
-    loss = ClipPPOLoss(
-        actor,
-        critic,
-        clip_epsilon=p.clip,
-        entropy_bonus=p.entropy > 0,
-        entropy_coeff=p.entropy if p.entropy > 0 else None,
-        normalize_advantage=p.normalize_advantage,
-        loss_critic_type="l2",
-    )
-    loss.set_keys(
-        reward=REWARD_KEY,
-        action=ACTION_KEY,
-        sample_log_prob=LOG_PROB_KEY,
-        value=VALUE_KEY,
-        done=("agents", "done"),
-        terminated=("agents", "terminated"),
-    )
+    # the frozen reference of ppo.kl_weight / bc_weight: the imitation start, before any step
+    anchored = p.kl_weight > 0 or p.bc_weight > 0
+    reference = frozen_copy(net) if anchored else None
+    loss = make_loss(actor, critic, p, reference, cfg.covered_once, net.dmp is not None)
     loss.make_value_estimator(ValueEstimators.GAE, gamma=p.gamma, lmbda=p.lmbda)
     optim = torch.optim.Adam(
         [
@@ -227,17 +214,17 @@ def train_rl(cfg: RLConfig, out_dir: str | Path) -> dict[str, Any]:
         rb.empty()
         rb.extend(data.reshape(-1))
         actor_on = i >= p.critic_warmup
-        sums = {"loss_objective": 0.0, "loss_critic": 0.0, "entropy": 0.0}
+        sums: dict[str, float] = {}
         steps = 0
         for _ in range(p.epochs):
             for _ in range(max(1, frames // rb._batch_size)):
                 sub = rb.sample()
                 lv = loss(sub)
                 total = lv["loss_critic"]
-                if actor_on:
-                    total = total + lv["loss_objective"]
-                    if "loss_entropy" in lv.keys():  # noqa: SIM118 (a TensorDict)
-                        total = total + lv["loss_entropy"]
+                if actor_on:  # the actor's terms: objective, entropy bonus, KL / BC pull
+                    for k in ACTOR_TERMS:
+                        if k in lv.keys():  # noqa: SIM118 (a TensorDict)
+                            total = total + lv[k]
                 if not torch.isfinite(total):  # before the step: last.pt keeps finite weights
                     raise FloatingPointError(
                         f"non-finite PPO loss at iteration {i + 1}; training stopped (last.pt "
@@ -247,9 +234,9 @@ def train_rl(cfg: RLConfig, out_dir: str | Path) -> dict[str, Any]:
                 torch.nn.utils.clip_grad_norm_(loss.parameters(), p.max_grad_norm)
                 optim.step()
                 optim.zero_grad(set_to_none=True)
-                for k in sums:
+                for k in LOGGED:
                     if k in lv.keys():  # noqa: SIM118
-                        sums[k] += float(lv[k].detach())
+                        sums[k] = sums.get(k, 0.0) + float(lv[k].detach())
                 steps += 1
         rec = {
             "iteration": i + 1,
