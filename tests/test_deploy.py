@@ -349,7 +349,7 @@ def test_decentralized_benchmark_runs(tmp_path: Path) -> None:
     )
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.count("| 4 |") == 1 and "| 6 |" in out.stdout
-    assert "sends 1072 B (measured: [1072] B) in 2 rounds" in out.stdout
+    assert "sends 1080 B (measured: [1080] B) in 2 rounds" in out.stdout
     assert fig.stat().st_size > 10_000
 
 
@@ -417,11 +417,11 @@ def test_gat_with_edge_features_equals_batched(tmp_path: Path, fill) -> None:
         for g in model.gnn:
             g.att_edge.zero_()
     assert not torch.allclose(LearnedPlanner(model, TINY).logits(scenes[0]), ref, atol=1e-3)
-    # each layer sends x W (2 heads) and a_src (2); the first also the sender's cell (2): the
-    # receiver keeps the edge features it computed from it for the second layer
+    # each layer sends x W (2 heads), a_src (2) and the sender's cell (2): the receiver computes
+    # each round's edge features from the cells that arrived in it (a lost message loses a round)
     manifest = json.loads((tmp_path / "manifest.json").read_text())
-    assert manifest["message_floats"] == [2 * 16 + 2 + 2, 2 * 12 + 2]
-    assert manifest["message_bytes_per_decision"] == 4 * (36 + 26)
+    assert manifest["message_floats"] == [2 * 16 + 2 + 2, 2 * 12 + 2 + 2]
+    assert manifest["message_bytes_per_decision"] == 4 * (36 + 28)
 
 
 def test_gat_refusals_name_the_option() -> None:

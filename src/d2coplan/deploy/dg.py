@@ -17,7 +17,6 @@ import time
 from collections.abc import Callable, Sequence
 
 import numpy as np
-import torch
 
 from ..world import adjacency
 from ..world.windows import local_windows
@@ -93,12 +92,15 @@ def team_dg(
     scene,
     clock: Callable[[], float] = time.perf_counter,
     order: Sequence[int] | None = None,
+    heard: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Every robot's own DG on one scene: actions ``[N]`` and each robot's compute seconds ``[N]``.
 
     Building the messages (each robot's window) is not timed; each robot's time covers its union
     of the windows it received, its footprints and its greedy, read with ``clock``; robots run in
-    ``order`` (default ``0 .. N-1``; the actions do not depend on it).
+    ``order`` (default ``0 .. N-1``; the actions do not depend on it). ``heard`` bool ``[N, N]``
+    (lost messages, :mod:`d2coplan.world.comm`, round 0): robot ``i`` gets ``j``'s message only
+    when ``heard[i, j]``.
     """
 
     if scene.batch_size[0] != 1:
@@ -106,7 +108,13 @@ def team_dg(
     robots = scene.robots[0]
     n = robots.shape[0]
     windows = local_windows(config, scene.robots, scene.targets)[0].numpy()  # messages [N, W, W]
-    hood = (adjacency(config, scene.robots)[0] | torch.eye(n, dtype=torch.bool)).numpy()
+    adj = adjacency(config, scene.robots)[0].numpy()
+    if heard is not None:
+        heard = np.asarray(heard, dtype=bool)
+        if heard.shape != (n, n):
+            raise ValueError(f"heard has shape {list(heard.shape)}; expected [N, N] = {[n, n]}")
+        adj = adj & heard
+    hood = adj | np.eye(n, dtype=bool)
     cells_all = robots.numpy()
     actions = np.zeros(n, dtype=np.int64)
     seconds = np.zeros(n)

@@ -109,13 +109,11 @@ class RobotStage(nn.Module):
         self.layers = nn.ModuleDict({str(li): model.gnn[li] for li in used})
         self.edge_layers = {li for li in used if _uses_edges(model.gnn[li])}
         self.window = 2 * model.half + 1
-        # the robot's own context in its state: "win" (cell + window) until the first edge layer
-        # has computed the edge features, then "edges" (those features, D x E) while a later
-        # layer needs them, else "none"
+        # the robot's own context in its state: "win" (cell + window) while a later round reads
+        # edge features, else "none"
         self.ctx_in, self.ctx_out, self.d = ctx_in, ctx_out, int(max_neighbours)
         self.edges = _EdgeFeatures(model.edges) if _needs_edges(model) else None
-        self.edge_dim = int(model.edges.out_features) if self.edges is not None else 0
-        widths = {"none": 0, "win": 2 + self.window * self.window, "edges": self.d * self.edge_dim}
+        widths = {"none": 0, "win": 2 + self.window * self.window}
         self.ctx = widths[ctx_in]
         self.f_out = [int(layer.out_channels) for layer in model.gnn]
         self.needs_rows = any(kind == "send" for kind, _, _ in self.steps)
@@ -187,15 +185,12 @@ class RobotStage(nn.Module):
                 assert layer is not None and core is not None and nb is not None
                 assert s_row is not None and mask is not None
                 edge_attr = None
-                if li in self.edge_layers and self.ctx_in == "win":
-                    assert ctx is not None and self.edges is not None
+                if li in self.edge_layers:
+                    assert ctx is not None and self.edges is not None and self.ctx_in == "win"
                     nb, nb_pos = nb[:, :-2], nb[:, -2:]
                     win = ctx[:, 2:].reshape(1, 1, self.window, self.window)
                     edge_attr = self.edges(win, ctx[:, :2], nb_pos)
-                    ctx = edge_attr.reshape(1, -1) if self.ctx_out == "edges" else None
-                elif li in self.edge_layers:
-                    assert ctx is not None
-                    edge_attr = ctx.reshape(self.d, self.edge_dim)
+                    ctx = ctx if self.ctx_out == "win" else None
                 h = F.relu(_combine(layer, core, nb, s_row, mask, edge_attr))
                 core = cur = None
             elif kind == "head":
@@ -273,14 +268,10 @@ def robot_stages(
         for k, li, _ in st
         if k == "recv" and _uses_edges(model.gnn[li])
     ]
-    kinds = []
-    for i in range(len(plan)):
-        if not edge_stages or i >= edge_stages[-1]:
-            kinds.append("none")  # context needed by no later stage
-        elif i < edge_stages[0]:
-            kinds.append("win")
-        else:
-            kinds.append("edges")
+    # a robot keeps its cell and window while a later round reads edge features, and every
+    # edge-layer message carries the sender's cell: the receiver computes the edge features of
+    # each such round from the cells that arrived in it (a lost message loses only that round)
+    kinds = ["win" if edge_stages and i < edge_stages[-1] else "none" for i in range(len(plan))]
     for i, steps in enumerate(plan):
         final = i == len(plan) - 1
         if i == 0:

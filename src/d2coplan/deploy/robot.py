@@ -324,6 +324,7 @@ def run_team(
     shift: np.ndarray,
     clock: Callable[[], float] = time.perf_counter,
     order: Sequence[int] | None = None,
+    heard: np.ndarray | None = None,
 ) -> TeamResult:
     """One decision of a team of robots that share only messages (the deployment reference).
 
@@ -331,11 +332,21 @@ def run_team(
     Rounds are synchronous: every robot runs a stage, then every robot's message reaches its
     neighbours (in ascending id order, the same in every round). Returns actions, logits and
     per-robot compute seconds (read with ``clock``) and message bytes. ``order`` is the order in
-    which robots run within a round (results do not depend on it).
+    which robots run within a round (results do not depend on it). ``heard`` bool ``[N, R, N]``
+    (lost messages, R >= the rounds): robot ``i`` gets ``j``'s message of round ``r`` only when
+    ``heard[i, r, j]``; a lost one is a masked row of that round's inbox.
     """
     n = windows.shape[0]
     d = programs.max_neighbours
     rows = neighbour_rows(shift, d)
+    rounds = programs.n_stages - 1
+    if heard is not None:
+        heard = np.asarray(heard, dtype=bool)
+        if heard.ndim != 3 or heard.shape[0] != n or heard.shape[2] != n or heard.shape[1] < rounds:
+            raise ValueError(
+                f"heard has shape {list(heard.shape)}; expected [N, R, N] with N = {n} and "
+                f"R >= {rounds} rounds"
+            )
     windows = np.ascontiguousarray(windows, dtype=np.float32)
     pos = np.ascontiguousarray(pos, dtype=np.float32)
     order = list(range(n)) if order is None else [int(i) for i in order]
@@ -367,18 +378,22 @@ def run_team(
         for i in range(n):
             sent[i] += msgs[i].nbytes
         # the exchange: robot i's inbox holds its neighbours' messages of the last round, padded
-        inboxes = []
+        inboxes, masks = [], []
         for i in range(n):
-            ids = rows[i][0]
+            ids, _, mask = rows[i]
+            got = np.ones(ids.size, dtype=bool) if heard is None else heard[i, stage - 1, ids]
             box = np.zeros((d, width), dtype=np.float32)
             for slot, j in enumerate(ids):
-                box[slot] = msgs[j][0]
-            received[i] += ids.size * width * 4
+                if got[slot]:
+                    box[slot] = msgs[j][0]
+            received[i] += int(got.sum()) * width * 4
             inboxes.append(box)
+            masks.append(mask.copy())
+            masks[i][: ids.size] &= got
         per = np.zeros(n)
         new_states, new_msgs = list(states), list(msgs)
         for i in order:
-            _, s_row, mask = rows[i]
+            s_row, mask = rows[i][1], masks[i]
             t = clock()
             new_states[i], new_msgs[i] = programs.run(stage, states[i], inboxes[i], s_row, mask)
             per[i] = clock() - t

@@ -36,7 +36,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import EnvBase
 
 from ..world import (
-    N_ACTIONS,
+    Channel,
+    CommConfig,
     Scenes,
     WorldConfig,
     adjacency,
@@ -65,6 +66,7 @@ from .observations import (  # noqa: F401  (re-exported: the env's public names)
     make_specs,
     marginal_gains,
     split_observation,
+    step_actions,
 )
 
 
@@ -78,6 +80,8 @@ class CoverageEnv(EnvBase):
     * ``("agents", "adjacency")`` bool ``[B, N, N]`` and ``("agents", "graph_shift")`` float
       ``[B, N, N]`` (per ``world.graph_shift``): row i is robot i's neighbourhood (``graph="none"``:
       left out, big teams; policies build the sparse graph from the positions).
+    * ``("agents", "heard")`` bool ``[B, N, R, N]``, only with ``comm`` (lost messages,
+      :mod:`d2coplan.world.comm`): robot i received robot j's message of round r.
     * ``("agents", "action")`` long ``[B, N]`` in ``[0, 4]`` (``Categorical(5)``).
     * ``("agents", "reward")`` float ``[B, N, 1]``: team coverage (shared) or each robot's marginal
       gain in robot-index order (``reward="marginal"``; they sum to the team coverage).
@@ -113,6 +117,7 @@ class CoverageEnv(EnvBase):
         device: str | torch.device = "cpu",
         obs: str = "window",
         graph: str = "dense",
+        comm: CommConfig | None = None,
     ) -> None:
         _check_count("num_envs", num_envs, 1)
         _check_count("n_robots", n_robots, 1)
@@ -132,6 +137,7 @@ class CoverageEnv(EnvBase):
         self.num_envs, self.n_robots, self.world = num_envs, n_robots, world
         self.max_steps, self.reward_kind, self.covered_once = max_steps, reward, covered_once
         self.obs, self.graph = obs, graph
+        self.channel = None if comm is None else Channel(comm, device)  # lost messages
         self.n_agents = n_robots
         self.group_map = {"agents": [f"agent_{i}" for i in range(n_robots)]}
         self.half, self.window = window_half(world), window_size(world)
@@ -159,6 +165,8 @@ class CoverageEnv(EnvBase):
             self._generator.seed()
         else:
             self._generator.manual_seed(int(seed))
+        if self.channel is not None:  # the radio restarts its own stream (comm.seed)
+            self.channel.generator.manual_seed(self.channel.config.seed)
 
     # ------------------------------------------------------------------ world state
     def _sample(self, n_envs: int) -> dict[str, torch.Tensor]:
@@ -236,9 +244,11 @@ class CoverageEnv(EnvBase):
         s, w = self._state, self.world
         robots = s["robots"]
         agents: dict[str, torch.Tensor] = {"position": robots.float()}
+        adj = adjacency(w, robots) if self.graph == "dense" or self.channel else None
         if self.graph == "dense":  # "none": policies build the graph from the positions
-            adj = adjacency(w, robots)
             agents.update(adjacency=adj, graph_shift=graph_shift(adj, w.graph_shift))
+        if self.channel is not None:
+            agents["heard"] = self.channel(adj)
         covered = self._covered_now() if self.covered_once else None
         agents.update(agent_maps(self, robots, covered))
         priv = {"targets": s["targets"].clone()}
@@ -284,33 +294,7 @@ class CoverageEnv(EnvBase):
         if self._state is None:
             raise RuntimeError("CoverageEnv.step() called before reset()")
         s, w = self._state, self.world
-        actions = tensordict.get(("agents", "action"), None)
-        if actions is None:
-            raise KeyError(
-                "CoverageEnv.step() needs ('agents', 'action'): long [num_envs, n_robots] in "
-                f"[0, {N_ACTIONS - 1}]; the tensordict has "
-                + ", ".join(
-                    sorted(
-                        "/".join(k) if isinstance(k, tuple) else k
-                        for k in tensordict.keys(True, True)
-                    )
-                )  # fmt: skip
-            )
-        if actions.is_floating_point() or actions.is_complex() or actions.dtype == torch.bool:
-            raise TypeError(
-                f"('agents', 'action') must hold integer actions in [0, {N_ACTIONS - 1}], got "
-                f"dtype {actions.dtype} (a float action such as 4.9 is not rounded silently)"
-            )
-        actions = actions.to(self.device).long()
-        want = (self.num_envs, self.n_robots)
-        if actions.numel() != want[0] * want[1]:
-            raise ValueError(
-                f"('agents', 'action') must have shape {list(want)}, got {list(actions.shape)}"
-            )
-        actions = actions.reshape(want)  # e.g. a trailing singleton
-        if actions.numel() and (int(actions.min()) < 0 or int(actions.max()) >= N_ACTIONS):
-            bad = actions[(actions < 0) | (actions >= N_ACTIONS)][0].item()
-            raise ValueError(f"action {bad} is out of range; allowed: [0, {N_ACTIONS - 1}]")
+        actions = step_actions(tensordict, self.num_envs, self.n_robots, self.device)
         targets, scoring, pos_next = self._scoring_targets()
         scenes = Scenes(targets=targets, robots=s["robots"], batch_size=[self.num_envs])
         boxes = chosen_footprints(w, scenes, actions)  # [B, N, 4], from p_t

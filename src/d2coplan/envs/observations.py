@@ -34,6 +34,7 @@ from __future__ import annotations
 from typing import Any
 
 import torch
+from tensordict import TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 
 from ..world import N_ACTIONS, WorldConfig, count_dtype, local_map_masks, max_targets_per_cell
@@ -139,6 +140,9 @@ def make_specs(env: Any) -> None:
     if getattr(env, "graph", "dense") == "dense":
         agents["adjacency"] = Binary(n, shape=(b, n, n), dtype=torch.bool, device=dev)
         agents["graph_shift"] = Bounded(0.0, 1.0, shape=(b, n, n), dtype=torch.float32, device=dev)
+    if getattr(env, "channel", None) is not None:
+        r = env.channel.config.rounds
+        agents["heard"] = Binary(n, shape=(b, n, r, n), dtype=torch.bool, device=dev)
     moving, cov = env.world.moving, env.covered_once
     top = float(max_targets_per_cell(env.world))  # 1 for static scenes
 
@@ -256,3 +260,34 @@ def agent_maps(
             pos = robots.float() / max(w.grid - 1, 1)
             out["observation"] = torch.cat([flat, pos], dim=-1)
     return out
+
+
+def step_actions(
+    tensordict: TensorDictBase, num_envs: int, n_robots: int, device: torch.device
+) -> torch.Tensor:
+    """``("agents", "action")`` of a step checked: long ``[num_envs, n_robots]`` in ``[0, A-1]``."""
+    actions = tensordict.get(("agents", "action"), None)
+    if actions is None:
+        keys = sorted(
+            "/".join(k) if isinstance(k, tuple) else k for k in tensordict.keys(True, True)
+        )
+        raise KeyError(
+            "CoverageEnv.step() needs ('agents', 'action'): long [num_envs, n_robots] in "
+            f"[0, {N_ACTIONS - 1}]; the tensordict has " + ", ".join(keys)
+        )
+    if actions.is_floating_point() or actions.is_complex() or actions.dtype == torch.bool:
+        raise TypeError(
+            f"('agents', 'action') must hold integer actions in [0, {N_ACTIONS - 1}], got "
+            f"dtype {actions.dtype} (a float action such as 4.9 is not rounded silently)"
+        )
+    actions = actions.to(device).long()
+    want = (num_envs, n_robots)
+    if actions.numel() != want[0] * want[1]:
+        raise ValueError(
+            f"('agents', 'action') must have shape {list(want)}, got {list(actions.shape)}"
+        )
+    actions = actions.reshape(want)  # e.g. a trailing singleton
+    if actions.numel() and (int(actions.min()) < 0 or int(actions.max()) >= N_ACTIONS):
+        bad = actions[(actions < 0) | (actions >= N_ACTIONS)][0].item()
+        raise ValueError(f"action {bad} is out of range; allowed: [0, {N_ACTIONS - 1}]")
+    return actions

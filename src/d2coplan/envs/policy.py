@@ -16,11 +16,14 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from ..nn.lossy import message_rounds
+from ..nn.model import accepts
 from ..planners import Planner
 from ..world import N_ACTIONS, Scenes, WorldConfig, check_actions, count_dtype, to_edge_index
 from ..world.graph import sparse_shift_operator
 from ..world.scenes import COUNT_DTYPES
 from ..world.windows import windows_union
+from .comm import heard_of, round_masks
 from .coverage import OBSERVATIONS, TARGETS_KEY, split_observation
 from .observations import check_layout
 
@@ -217,7 +220,14 @@ class DecentralizedPolicy(_AgentsView):
             robots=robots.reshape(-1, n, 2).round().long(),
             batch_size=[known.shape[0]],
         )
-        actions = self.planner(scenes).to(robots.device)
+        heard = heard_of(tensordict)  # lost messages: DG hears round 0 only
+        if heard is None:
+            actions = self.planner(scenes)
+        elif accepts(self.planner.__call__, "heard"):
+            actions = self.planner(scenes, heard=heard[:, :, 0].to(known.device))
+        else:
+            raise ValueError(f"{self.planner!r} takes no 'heard' (lost messages); use DG or Random")
+        actions = actions.to(robots.device)
         check_actions(scenes, actions)
         tensordict.set(ACTION_KEY, actions.reshape(*lead, n))
         return tensordict
@@ -318,7 +328,13 @@ class D2CoPlanPolicy(_AgentsView):
         }
         batch = Batch(**fields)
         batch._num_graphs = m
-        logits = self.model(batch).view(*lead, n, -1).to(robots.device)
+        heard = heard_of(tensordict)  # lost messages: each round aggregates what arrived
+        masks = (
+            None if heard is None else round_masks(heard, edge_index, message_rounds(self.model))
+        )
+        if masks is not None and all(bool(k.all()) for k in masks):
+            masks = None  # every message arrived: today's computation, bit for bit
+        logits = self.model(batch, masks).view(*lead, n, -1).to(robots.device)
         tensordict.set(LOGITS_KEY, logits)
         tensordict.set(ACTION_KEY, logits.argmax(-1))
         return tensordict

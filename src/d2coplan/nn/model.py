@@ -42,6 +42,7 @@ from .graph_filter import GraphFilter
 from .greedy_conv import GreedyConv
 from .head import ActionHead
 from .layer_args import build_layer
+from .lossy import lossy_layer, split_rounds
 from .offset_conv import OffsetConv
 from .specs import from_spec, plain_data, register, to_spec
 
@@ -213,8 +214,14 @@ class D2CoPlan(nn.Module):
             return win
         return node_windows(batch.x, batch.pos, self.half)
 
-    def features(self, batch: Any) -> torch.Tensor:
-        """Node features after the GNN (before dropout and head): ``[n, gnn_features[-1]]``."""
+    def features(
+        self, batch: Any, edge_masks: Sequence[torch.Tensor] | None = None
+    ) -> torch.Tensor:
+        """Node features after the GNN (before dropout and head): ``[n, gnn_features[-1]]``.
+
+        ``edge_masks``: one bool ``[E]`` per message round (:func:`~d2coplan.nn.lossy.message_rounds`),
+        the edges whose message arrived in that round (lost messages); None: every message arrives.
+        """
         pos = getattr(batch, "pos", None)
         if pos is None:
             raise ValueError("D2CoPlan needs batch.pos [n, 2] (robot cells)")
@@ -225,11 +232,21 @@ class D2CoPlan(nn.Module):
         edge_attr = getattr(batch, "edge_attr", None) if self.edge_features else None
         if edge_attr is None and self.edges is not None:
             edge_attr = self.edges(windows, pos, edge_index)
-        for layer, (w, a), width in zip(self.gnn, self._takes, self._widths, strict=True):
+        rounds = None if edge_masks is None else split_rounds(self, edge_masks)
+        for li, (layer, (w, a), width) in enumerate(
+            zip(self.gnn, self._takes, self._widths, strict=True)
+        ):
             kw: dict[str, Any] = {}
             if a and edge_attr is not None:
                 kw["edge_attr"] = edge_attr
-            h = layer(h, edge_index, edge_weight, **kw) if w else layer(h, edge_index, **kw)
+            if rounds is not None:
+                h = lossy_layer(
+                    layer, (w, a), h, edge_index, edge_weight, kw.get("edge_attr"), rounds[li]
+                )
+            elif w:
+                h = layer(h, edge_index, edge_weight, **kw)
+            else:
+                h = layer(h, edge_index, **kw)
             if h.shape[-1] != width:
                 raise ValueError(
                     f"graph layer {layer} returned {h.shape[-1]} features, expected "
@@ -239,7 +256,8 @@ class D2CoPlan(nn.Module):
             h = F.relu(h)
         return h
 
-    def forward(self, batch: Any) -> torch.Tensor:
-        """Action logits ``[n, A]`` for every robot of a batch (``local_window``/``x``, ``pos``...)."""
-        h = fast_dropout(self.features(batch), self.dropout, self.training)
+    def forward(self, batch: Any, edge_masks: Sequence[torch.Tensor] | None = None) -> torch.Tensor:
+        """Action logits ``[n, A]`` for every robot of a batch (``local_window``/``x``, ``pos``...);
+        ``edge_masks`` as in :meth:`features`."""
+        h = fast_dropout(self.features(batch, edge_masks), self.dropout, self.training)
         return self.head(h)

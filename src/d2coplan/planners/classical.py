@@ -92,11 +92,18 @@ class DecentralizedGreedy:
         self.neighbors = neighbors  # neighbor_edges method: auto | dense | cells
         self.dense = dense
 
-    def __call__(self, scenes: Scenes) -> torch.Tensor:
-        """One action per robot, long ``[B, N]`` (each robot's own pick in its neighbourhood greedy)."""
+    def __call__(self, scenes: Scenes, heard: torch.Tensor | None = None) -> torch.Tensor:
+        """One action per robot, long ``[B, N]`` (each robot's own pick in its neighbourhood greedy).
+
+        ``heard`` bool ``[B, N, N]`` (lost messages, :mod:`d2coplan.world.comm`): robot ``i`` runs
+        its greedy over itself and the neighbours ``j`` with ``heard[b, i, j]`` only.
+        """
         check_scenes(self.config, scenes)
+        want = [scenes.batch_size[0], scenes.n_robots, scenes.n_robots]
+        if heard is not None and list(heard.shape) != want:
+            raise ValueError(f"heard has shape {list(heard.shape)}; expected [B, N, N] = {want}")
         if self.dense:
-            return self._dense(scenes)
+            return self._dense(scenes, heard)
         b, n = scenes.batch_size[0], scenes.n_robots
         g, bn = self.config.grid, b * n
         dev = scenes.robots.device
@@ -110,6 +117,9 @@ class DecentralizedGreedy:
         ids = torch.arange(bn, device=dev)
         valid = table >= 0
         members = torch.where(valid, table, ids[:, None])  # padding: a copy of the ego, inactive
+        if heard is not None:  # keep the ego and the neighbours it heard from
+            got = heard.reshape(bn, n).to(dev).gather(1, members % n)
+            valid = valid & (got | (members == ids[:, None]))
         ego = (table == ids[:, None]).long().argmax(1)  # the ego's slot in its own row
         half = int(self.config.comm_range) + window_half(self.config)
         robots = scenes.robots.reshape(bn, 2)
@@ -150,7 +160,7 @@ class DecentralizedGreedy:
         crops = crop_windows(scenes.targets[sb : eb + 1], scenes.robots[sb : eb + 1], half)
         return crops.view(-1, w, w)[s - sb * n : e - sb * n]
 
-    def _dense(self, scenes: Scenes) -> torch.Tensor:
+    def _dense(self, scenes: Scenes, heard: torch.Tensor | None = None) -> torch.Tensor:
         """The original path: ``[N, N]`` adjacency, N sub-problems of N robots on the full grid."""
         b, n = scenes.batch_size[0], scenes.n_robots
         if b == 0:
@@ -158,6 +168,8 @@ class DecentralizedGreedy:
         fp = footprints(self.config, scenes)  # [B, N, A, 4]
         adj = adjacency(self.config, scenes.robots)
         dev = adj.device
+        if heard is not None:
+            adj = adj & heard.to(dev)
         hood = adj | torch.eye(n, dtype=torch.bool, device=dev)  # [B, N(ego), N]
         scene_of = torch.arange(b, device=dev).repeat_interleave(n)  # sub-problem -> scene
         ego = torch.arange(n, device=dev).repeat(b)
@@ -186,8 +198,8 @@ class RandomPlanner:
         self.config = config
         self.generator = torch.Generator().manual_seed(seed)
 
-    def __call__(self, scenes: Scenes) -> torch.Tensor:
-        """Uniform actions in ``[0, A-1]``, long ``[B, N]``."""
+    def __call__(self, scenes: Scenes, heard: torch.Tensor | None = None) -> torch.Tensor:
+        """Uniform actions in ``[0, A-1]``, long ``[B, N]`` (``heard``: lost messages, unused)."""
         shape = (scenes.batch_size[0], scenes.n_robots)
         return torch.randint(0, N_ACTIONS, shape, generator=self.generator)
 

@@ -1,5 +1,6 @@
 """The coverage world: scenes, geometry, the communication graph (no learning code here)."""
 
+from .comm import Channel, CommConfig, drop_messages
 from .config import WorldConfig
 from .geometry import (
     ACTION_DIRECTIONS,
@@ -57,6 +58,9 @@ from .scenes import (
 )
 
 __all__ = [
+    "Channel",
+    "CommConfig",
+    "drop_messages",
     "Episodes",
     "count_dtype",
     "max_targets_per_cell",
