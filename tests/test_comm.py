@@ -15,7 +15,17 @@ from d2coplan.hydra_config import compose_config
 from d2coplan.nn import GraphFilter, lossy_layer, message_rounds
 from d2coplan.pipeline import build_model
 from d2coplan.planners import DecentralizedGreedy
-from d2coplan.world import Channel, CommConfig, Scenes, WorldConfig, adjacency, coverage
+from d2coplan.world import (
+    Channel,
+    CommConfig,
+    Scenes,
+    WorldConfig,
+    adjacency,
+    coverage,
+    shift_operator,
+    sparse_shift_operator,
+    to_edge_index,
+)
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -254,3 +264,61 @@ def test_runtime_counts_only_the_bytes_that_arrived(exported) -> None:
     assert np.array_equal(full.actions, zero.actions) and np.array_equal(full.logits, zero.logits)
     with pytest.raises(ValueError, match="expected \\[N, R, N\\]"):
         run_team(programs, win, pos, shift, heard=heard[:, :0])
+
+
+def degree_shift_ref(world: WorldConfig, robots: torch.Tensor) -> torch.Tensor:
+    """Loop reference of ``graph_shift="degree"``: ``S_ij = 1 / |neighbours of i|``."""
+    b, n = robots.shape[:2]
+    out = torch.zeros(b, n, n)
+    for s in range(b):
+        for i in range(n):
+            nb = [
+                j
+                for j in range(n)
+                if j != i
+                and float((robots[s, i] - robots[s, j]).float().norm()) <= world.comm_range
+            ]
+            for j in nb:
+                out[s, i, j] = 1.0 / len(nb)
+    return out
+
+
+def test_degree_shift_equals_a_loop_reference_and_the_sparse_path() -> None:
+    world = WorldConfig(grid=40, step=8, sensing_range=3, comm_range=14.0, graph_shift="degree")
+    robots = torch.randint(0, 40, (4, 11, 2), generator=torch.Generator().manual_seed(3))
+    robots[0, 1] = robots[0, 0]  # a shared cell
+    robots[1, 0] = torch.tensor([0, 0])
+    robots[1, 1:] = torch.tensor([39, 39])  # an isolated robot: a zero row
+    dense = shift_operator(world, robots)
+    assert torch.allclose(dense, degree_shift_ref(world, robots), atol=1e-7)
+    assert not dense[1, 0].any()
+    has = dense.sum(-1) > 0
+    assert torch.allclose(dense.sum(-1)[has], torch.ones(int(has.sum())))  # rows of a mean
+    assert float(torch.linalg.eigvals(dense.double()).abs().max()) <= 1 + 1e-6
+    ei, w = sparse_shift_operator(world, robots)
+    ref_ei, ref_w = to_edge_index(dense)
+    assert torch.equal(ei, ref_ei) and torch.allclose(w, ref_w, atol=1e-7)
+    assert not torch.allclose(dense, shift_operator(SMALL, robots), atol=1e-3)  # not spectral
+
+
+def test_runtime_equals_env_policy_with_the_degree_shift(tmp_path: Path) -> None:
+    model = model_of("graph_filter")
+    world = WorldConfig(grid=40, step=8, sensing_range=3, comm_range=14.0, graph_shift="degree")
+    export_planner(model, tmp_path, max_neighbours=12, formats=["torch"])
+    programs = RobotPrograms(tmp_path, "torch")
+    env = CoverageEnv(
+        num_envs=2, n_robots=9, world=world, seed=1, comm=CommConfig(0.2, message_rounds(model), 3)
+    )
+    td = D2CoPlanPolicy(model, world)(env.reset())
+    shift = td["agents", "graph_shift"]
+    assert torch.allclose(shift, degree_shift_ref(world, td["agents", "position"]), atol=1e-7)
+    for b in range(2):
+        win = td["agents", "window"][b][:, None].float().numpy()
+        res = run_team(
+            programs,
+            win,
+            td["agents", "position"][b].numpy(),
+            shift[b].numpy(),
+            heard=td["agents", "heard"][b].numpy(),
+        )
+        assert np.array_equal(res.actions, td["agents", "action"][b].numpy())

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-GRAPH_SHIFTS = ("spectral", "symmetric")
+GRAPH_SHIFTS = ("spectral", "symmetric", "degree")
 
 
 def _check_int(name: str, value: Any, low: int, high: int | None = None) -> None:
@@ -81,7 +81,7 @@ class WorldConfig:
     max_components: int = 30
     sigmas: tuple[float, ...] = (20.0, 30.0, 40.0, 50.0)  # bump widths, drawn uniformly
     flip_prob: float = 0.5  # probability that a bump is negated
-    graph_shift: str = "spectral"  # "spectral" (A / lambda_max) or "symmetric" (D^-1/2 A D^-1/2)
+    graph_shift: str = "spectral"  # "spectral" (A / lambda_max), "symmetric", "degree" (D^-1 A)
     moving: bool = False  # targets move linearly (SPEC "Moving targets"); False = static scenes
     max_speed: int = 2  # moving targets: integer velocity per axis in [-v, v]
     shared_velocity: bool = False  # moving targets: one velocity for all targets of a scene

@@ -4,12 +4,18 @@ Two paths give the same operator: the dense one (``adjacency`` -> ``graph_shift`
 ``to_edge_index``, O(N^2) memory and a dense ``eigvalsh``, the reference) and the sparse one
 (:func:`sparse_shift_operator`: cell-list edges, ``lambda_max`` by Lanczos on the edge list, or the
 locally computable D^-1/2 A D^-1/2), which never builds ``N x N``.
+
+Which a robot can compute: ``spectral`` divides by the whole graph's largest eigenvalue, a team
+quantity no robot knows; ``symmetric`` needs each neighbour's degree (one number in its message);
+``degree`` (D^-1 A, the mean over the neighbours) needs only the robot's own neighbour count.
+All three have spectral radius <= 1 (``degree``: every row of a non-isolated robot sums to 1).
 """
 
 from __future__ import annotations
 
 import torch
 
+from .config import GRAPH_SHIFTS as SHIFTS
 from .config import WorldConfig
 from .neighbors import adjacency, neighbor_edges
 from .scenes import Scenes
@@ -19,7 +25,8 @@ def graph_shift(adj: torch.Tensor, kind: str = "spectral") -> torch.Tensor:
     """Normalised graph shift operator S from a bool adjacency ``[B, N, N]``: float ``[B, N, N]``.
 
     ``spectral`` divides by the largest eigenvalue (spectral radius 1, or all zero without edges);
-    ``symmetric`` is D^-1/2 A D^-1/2 (isolated robots get zero rows).
+    ``symmetric`` is D^-1/2 A D^-1/2 and ``degree`` D^-1 A, ``S_ij = 1 / deg_i`` (isolated robots
+    get zero rows).
     """
     a = adj.to(torch.float64)
     if kind == "spectral":
@@ -32,8 +39,11 @@ def graph_shift(adj: torch.Tensor, kind: str = "spectral") -> torch.Tensor:
         deg = a.sum(-1)
         inv = torch.where(deg > 0, deg.clamp(min=1).rsqrt(), torch.zeros_like(deg))
         s = inv[..., :, None] * a * inv[..., None, :]
+    elif kind == "degree":
+        deg = a.sum(-1, keepdim=True)
+        s = a / deg.clamp(min=1)
     else:
-        raise ValueError(f"graph_shift={kind!r} is unknown; allowed: ('spectral', 'symmetric')")
+        raise ValueError(f"graph_shift={kind!r} is unknown; allowed: {SHIFTS}")
     return s.float()
 
 
@@ -186,7 +196,8 @@ def sparse_graph_shift(
     """Weights of the normalised shift operator on a binary edge list: float ``[E]``.
 
     The same values as :func:`graph_shift` at the same edges: ``spectral`` divides by each scene's
-    :func:`lambda_max` (Lanczos, no dense ``eigvalsh``), ``symmetric`` is ``1 / sqrt(d_i d_j)``.
+    :func:`lambda_max` (Lanczos, no dense ``eigvalsh``), ``symmetric`` is ``1 / sqrt(d_i d_j)``,
+    ``degree`` ``1 / d_i`` at the edge ``j -> i``.
     """
     src, dst = edge_index[0], edge_index[1]
     if kind == "spectral":
@@ -196,8 +207,11 @@ def sparse_graph_shift(
     elif kind == "symmetric":
         deg = torch.bincount(dst, minlength=n_scenes * n_robots).to(torch.float64)
         w = (deg[src] * deg[dst]).rsqrt()
+    elif kind == "degree":
+        deg = torch.bincount(dst, minlength=n_scenes * n_robots).to(torch.float64)
+        w = 1.0 / deg[dst]
     else:
-        raise ValueError(f"graph_shift={kind!r} is unknown; allowed: ('spectral', 'symmetric')")
+        raise ValueError(f"graph_shift={kind!r} is unknown; allowed: {SHIFTS}")
     return w.float()
 
 

@@ -12,7 +12,7 @@ min_components: 10  # fewest Gaussian bumps in the target mixture
 max_components: 30  # most Gaussian bumps in the target mixture
 sigmas: [20.0, 30.0, 40.0, 50.0]  # bump widths, drawn uniformly per bump
 flip_prob: 0.5  # probability that a bump is negated
-graph_shift: spectral  # spectral (A / lambda_max) | symmetric (D^-1/2 A D^-1/2)
+graph_shift: spectral  # spectral (A / lambda_max) | symmetric (D^-1/2 A D^-1/2) | degree (D^-1 A: a robot computes it)
 moving: false  # targets move linearly (SPEC "Moving targets"); false = static scenes
 max_speed: 2  # moving targets: integer velocity per axis in [-v, v]
 shared_velocity: false  # moving targets: one velocity for all targets of a scene
