@@ -4,7 +4,7 @@ A Hydra app on its own primary config ``conf/export.yaml`` (typed by
 :class:`~d2coplan.deploy.config.ExportConfig`)::
 
     python -m d2coplan.export planner.checkpoint=PATH [out=DIR] [max_neighbours=32]
-        [formats=[torch,onnx]]
+        [formats=[torch,onnx]] [message_dtype=float32|float16|int8]
 
 ``out`` defaults to ``robot_programs/`` beside the checkpoint. Every value is checked before any
 work, and a failure (a value out of range, a part that cannot be exported) is one line on stderr
@@ -67,7 +67,7 @@ def export(run: ExportConfig) -> Path:
         meta["world"] = extra["world"]
     elif "world_config" in extra:  # written by older code
         meta["world"] = extra["world_config"]
-    return export_planner(model, out, run.max_neighbours, run.formats, meta)
+    return export_planner(model, out, run.max_neighbours, run.formats, meta, run.message_dtype)
 
 
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="export")

@@ -11,6 +11,7 @@ planner:  # the trained planner
 out: null  # folder the programs are written to; null = robot_programs/ beside the checkpoint
 max_neighbours: 32  # D: neighbour rows each program takes (1..4096; a robot with more is refused)
 formats: [torch, onnx]  # torch (torch.export .pt2) and/or onnx (onnxruntime; what a robot runs)
+message_dtype: float32  # how messages travel: float32 | float16 | int8 (one float32 scale per message)
 
 hydra:  # Hydra's own settings
   job:  # how the run is executed

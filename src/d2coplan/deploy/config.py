@@ -10,7 +10,7 @@ MAX_NEIGHBOURS = 32
 # The largest ``max_neighbours`` accepted (MAX_NEIGHBOURS_LIMIT = 4096): a robot's inbox holds
 # ``D`` messages per round and its programs ``D x hidden`` floats per stage, so 4096 (a team 80x the
 # paper's largest) keeps every stage under ~50 MB with the shipped widths.
-from .robot import FORMATS, MAX_NEIGHBOURS_LIMIT  # noqa: E402
+from .robot import FORMATS, MAX_NEIGHBOURS_LIMIT, MESSAGE_DTYPES  # noqa: E402
 
 
 @dataclass
@@ -29,6 +29,7 @@ class ExportConfig:
     out: str | None = None  # folder of the programs; null: robot_programs/ beside the checkpoint
     max_neighbours: int = MAX_NEIGHBOURS  # D: neighbour rows each program takes (padded, masked)
     formats: list[str] = field(default_factory=lambda: list(FORMATS))  # subset of torch, onnx
+    message_dtype: str = "float32"  # how messages travel: float32 | float16 | int8 (+ a scale)
 
     def __post_init__(self) -> None:
         d = self.max_neighbours
@@ -42,6 +43,10 @@ class ExportConfig:
             raise ValueError(
                 f"formats={list(self.formats)} is invalid; allowed: a non-empty subset of "
                 f"{list(FORMATS)}"
+            )
+        if self.message_dtype not in MESSAGE_DTYPES:
+            raise ValueError(
+                f"message_dtype={self.message_dtype!r} is unknown; allowed: {list(MESSAGE_DTYPES)}"
             )
         if self.out is not None and Path(self.out).exists() and not Path(self.out).is_dir():
             raise ValueError(f"out={self.out} is a file; allowed: a folder (new or existing)")

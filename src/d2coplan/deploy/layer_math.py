@@ -38,6 +38,7 @@ class StageInfo:
     out_message: int  # width of the message it sends (0 for the final stage)
     final: bool
     inputs: tuple[str, ...] = ()  # names of its inputs, in order
+    cell: bool = False  # its message ends with the sender's cell (2 integral floats)
 
 
 def _aggr_names(layer: nn.Module) -> list[str]:

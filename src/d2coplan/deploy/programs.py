@@ -46,6 +46,7 @@ from torch_geometric.nn import GCNConv, TAGConv
 from ..nn.graph_filter import GraphFilter
 from ..nn.model import D2CoPlan
 from .config import MAX_NEIGHBOURS
+from .robot import payload_bytes
 
 __all__ = ["MAX_NEIGHBOURS", "ExportError", "StageInfo", "message_bytes", "robot_stages"]
 from .layer_math import (
@@ -293,7 +294,8 @@ def robot_stages(
         with torch.no_grad():
             outs = stage(*example_inputs(model, info, d))
         out_state, out_msg = int(outs[0].shape[-1]), 0 if final else int(outs[1].shape[-1])
-        info = StageInfo(info.name, prev_state, prev_msg, out_state, out_msg, final, names)
+        cell = any(k == "send" and _uses_edges(model.gnn[li]) for k, li, _ in steps)
+        info = StageInfo(info.name, prev_state, prev_msg, out_state, out_msg, final, names, cell)
         stages.append(stage)
         infos.append(info)
         prev_state, prev_msg = out_state, out_msg
@@ -320,6 +322,9 @@ def example_inputs(
     return tuple(made[n] for n in names)
 
 
-def message_bytes(infos: list[StageInfo], bytes_per_value: int = 4) -> int:
-    """Bytes one robot broadcasts per decision: every round's message, float32 by default."""
-    return sum(i.out_message for i in infos) * bytes_per_value
+def message_bytes(infos: list[StageInfo], dtype: str = "float32", header: int = 0) -> int:
+    """Bytes one robot broadcasts per decision: every round's message in ``dtype`` (float32,
+    float16, or int8 with a float32 scale and the cell as int16; :func:`~.robot.payload_bytes`)
+    plus ``header`` bytes per round (2: the sender's int16 id, as DG's message counts it)."""
+    sent = [i for i in infos if i.out_message]
+    return sum(payload_bytes(i.out_message, i.cell, dtype) + header for i in sent)

@@ -39,6 +39,9 @@ MAX_WIDTH = 1 << 22
 ENCODE_INPUTS = (("window", "pos"), ("window", "pos", "s_row", "mask"))
 HOP_INPUTS = ("state", "messages", "s_row", "mask")
 DTYPES = {"float32": np.float32, "bool": np.bool_, "int64": np.int64}
+#: how a message travels: float32 as computed, float16, or int8 with one float32 scale per message
+#: (the sender's cell, when a message ends with one, always as int16)
+MESSAGE_DTYPES = ("float32", "float16", "int8")
 _SHA = re.compile(r"[0-9a-f]{64}")
 
 
@@ -197,6 +200,13 @@ def _check(m: Any, folder: Path) -> None:
             _inside(folder, entry["path"], f"{fw}.path")
             if not isinstance(entry["sha256"], str) or not _SHA.fullmatch(entry["sha256"]):
                 raise ManifestError(f"{fw}.sha256={entry['sha256']!r} is not a SHA-256 hex digest")
+    if m.get("message_dtype", "float32") not in MESSAGE_DTYPES:
+        raise ManifestError(
+            f"message_dtype={m['message_dtype']!r} is unknown; allowed: {list(MESSAGE_DTYPES)}"
+        )
+    for i, s in enumerate(stages):
+        if not isinstance(s.get("cell", False), bool):
+            raise ManifestError(f"stages[{i}].cell={s['cell']!r} must be true or false")
     extra = m.get("extra", {})
     if not isinstance(extra, dict):
         raise ManifestError(f"extra={extra!r} must be an object")
@@ -286,6 +296,42 @@ class Programs:
         return a, b
 
 
+def payload_bytes(width: int, cell: bool, dtype: str) -> int:
+    """Bytes of one message of ``width`` floats (the last 2 the sender's cell when ``cell``)."""
+    if dtype not in MESSAGE_DTYPES:
+        raise ValueError(f"message_dtype={dtype!r} is unknown; allowed: {MESSAGE_DTYPES}")
+    c = 2 if cell else 0
+    if dtype == "float32":
+        return 4 * width
+    if dtype == "float16":
+        return 2 * (width - c) + 2 * c
+    return (width - c) + 4 + 2 * c  # int8 values, a float32 scale, an int16 cell
+
+
+def transmit(message: np.ndarray, cell: bool, dtype: str) -> np.ndarray:
+    """What a receiver decodes of ``message [1, M]`` sent as ``dtype``: float32 ``[1, M]``.
+
+    int8: ``q = round(m / s)`` in ``[-127, 127]`` with ``s = max |m| / 127`` (one scale per
+    message; an all-zero message stays zero); the cell, when the message ends with one, as int16.
+    """
+    m = np.asarray(message, dtype=np.float32)
+    if dtype == "float32":
+        return m
+    c = 2 if cell else 0
+    body, tail = m[:, : m.shape[1] - c], m[:, m.shape[1] - c :]
+    tail = np.rint(tail).astype(np.int16).astype(np.float32)
+    if dtype == "float16":
+        body = body.astype(np.float16).astype(np.float32)
+    elif dtype == "int8":
+        top = float(np.abs(body).max()) if body.size else 0.0
+        scale = np.float32(top / 127.0 if top > 0 else 1.0)
+        q = np.clip(np.rint(body / scale), -127, 127).astype(np.int8)
+        body = q.astype(np.float32) * scale
+    else:
+        raise ValueError(f"message_dtype={dtype!r} is unknown; allowed: {MESSAGE_DTYPES}")
+    return np.concatenate([body, tail], axis=1)
+
+
 @dataclass
 class TeamResult:
     """What a team decision gave: actions ``[N]``, logits ``[N, A]`` and per-robot costs."""
@@ -293,7 +339,7 @@ class TeamResult:
     actions: np.ndarray
     logits: np.ndarray
     compute_s: np.ndarray  # [N] seconds each robot spent in its own programs
-    bytes_sent: np.ndarray  # [N] bytes each robot broadcast (float32 messages)
+    bytes_sent: np.ndarray  # [N] bytes each robot broadcast (payload_bytes of its messages)
     bytes_received: np.ndarray  # [N] bytes each robot received
     rounds: int = 0
     stage_s: list[np.ndarray] = field(default_factory=list)  # per stage: [N] seconds
@@ -325,6 +371,7 @@ def run_team(
     clock: Callable[[], float] = time.perf_counter,
     order: Sequence[int] | None = None,
     heard: np.ndarray | None = None,
+    message_dtype: str | None = None,
 ) -> TeamResult:
     """One decision of a team of robots that share only messages (the deployment reference).
 
@@ -334,12 +381,17 @@ def run_team(
     per-robot compute seconds (read with ``clock``) and message bytes. ``order`` is the order in
     which robots run within a round (results do not depend on it). ``heard`` bool ``[N, R, N]``
     (lost messages, R >= the rounds): robot ``i`` gets ``j``'s message of round ``r`` only when
-    ``heard[i, r, j]``; a lost one is a masked row of that round's inbox.
+    ``heard[i, r, j]``; a lost one is a masked row of that round's inbox. Messages travel as
+    ``message_dtype`` (default: the manifest's, float32 if it names none; :func:`transmit`), and
+    the bytes count :func:`payload_bytes`.
     """
     n = windows.shape[0]
     d = programs.max_neighbours
     rows = neighbour_rows(shift, d)
     rounds = programs.n_stages - 1
+    dtype = message_dtype or programs.manifest.get("message_dtype", "float32")
+    if dtype not in MESSAGE_DTYPES:
+        raise ValueError(f"message_dtype={dtype!r} is unknown; allowed: {MESSAGE_DTYPES}")
     if heard is not None:
         heard = np.asarray(heard, dtype=bool)
         if heard.ndim != 3 or heard.shape[0] != n or heard.shape[2] != n or heard.shape[1] < rounds:
@@ -375,8 +427,11 @@ def run_team(
     compute += per
     for stage in range(1, programs.n_stages):
         width = msgs[0].shape[-1]
+        cell = bool(programs.stages[stage - 1].get("cell", False))
+        size = payload_bytes(width, cell, dtype)
+        msgs = [transmit(msgs[i], cell, dtype) for i in range(n)]  # what the air carries
         for i in range(n):
-            sent[i] += msgs[i].nbytes
+            sent[i] += size
         # the exchange: robot i's inbox holds its neighbours' messages of the last round, padded
         inboxes, masks = [], []
         for i in range(n):
@@ -386,7 +441,7 @@ def run_team(
             for slot, j in enumerate(ids):
                 if got[slot]:
                     box[slot] = msgs[j][0]
-            received[i] += int(got.sum()) * width * 4
+            received[i] += int(got.sum()) * size
             inboxes.append(box)
             masks.append(mask.copy())
             masks[i][: ids.size] &= got

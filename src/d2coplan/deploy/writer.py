@@ -35,7 +35,7 @@ from ..files import atomic_write_text
 from ..nn.model import D2CoPlan
 from .config import MAX_NEIGHBOURS
 from .programs import ExportError, example_inputs, message_bytes, robot_stages
-from .robot import FORMAT, FORMATS, MANIFEST, MAX_NEIGHBOURS_LIMIT, sha256
+from .robot import FORMAT, FORMATS, MANIFEST, MAX_NEIGHBOURS_LIMIT, MESSAGE_DTYPES, sha256
 
 RUNTIME_FILE = "robot.py"
 
@@ -91,12 +91,17 @@ def export_planner(
     max_neighbours: int = MAX_NEIGHBOURS,
     formats: Iterable[str] = FORMATS,
     extra: dict[str, Any] | None = None,
+    message_dtype: str = "float32",
 ) -> Path:
     """Write ``model``'s per-robot programs into ``out``; returns the manifest's path.
 
     Raises :class:`~d2coplan.deploy.programs.ExportError` (one line naming the part or the stage)
     when the planner cannot be exported, ``ValueError`` for arguments out of range.
+    ``message_dtype`` (float32, float16, int8 with a per-message scale) is how the runtime sends
+    messages (:func:`~d2coplan.deploy.robot.transmit`); the programs compute in float32.
     """
+    if message_dtype not in MESSAGE_DTYPES:
+        raise ValueError(f"message_dtype={message_dtype!r} is unknown; allowed: {MESSAGE_DTYPES}")
     formats = tuple(formats)
     bad = [f for f in formats if f not in FORMATS]
     if bad or not formats:
@@ -165,7 +170,11 @@ def export_planner(
         "encoder": type(model.encoder).__name__,
         "message_rounds": len(infos) - 1,
         "message_floats": [i.out_message for i in infos if i.out_message],
-        "message_bytes_per_decision": message_bytes(infos),
+        "message_dtype": message_dtype,
+        # payload bytes in message_dtype; with_ids adds the sender's int16 id to every round, the
+        # way DG's message (packed window bits, int16 cell and id) is counted
+        "message_bytes_per_decision": message_bytes(infos, message_dtype),
+        "message_bytes_per_decision_with_ids": message_bytes(infos, message_dtype, header=2),
         "conventions": {
             "window": "the robot's local map as an egocentric W x W window (float 0/1 targets "
             "inside its plus-shaped footprint union, zero off the grid), see d2coplan.world.windows",
