@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -322,3 +325,24 @@ def test_runtime_equals_env_policy_with_the_degree_shift(tmp_path: Path) -> None
             heard=td["agents", "heard"][b].numpy(),
         )
         assert np.array_equal(res.actions, td["agents", "action"][b].numpy())
+
+
+def test_comms_benchmark_runs(tmp_path: Path) -> None:
+    """benchmarks/comms.py runs end to end (tiny settings) on the shipped planner."""
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "comms.py"
+    out = tmp_path / "comms.json"
+    args = ["--scenes", "6", "--episodes", "2", "--steps", "2", "--drops", "0,0.5"]
+    run = subprocess.run(
+        [sys.executable, str(script), *args, "--json", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    res = json.loads(out.read_text())
+    for part in ("one_step", "closed_loop"):
+        assert set(res[part]) == {"0", "0.5", "alone"}
+        zero = res[part]["0"]
+        assert zero["loss_d2coplan"]["mean"] == 0.0 and zero["loss_dg"]["mean"] == 0.0
+        assert zero["diff"]["mean"] == pytest.approx(zero["d2coplan"] - zero["dg"], abs=1e-6)
+    assert "| alone |" in run.stdout
