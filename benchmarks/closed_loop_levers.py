@@ -1,0 +1,79 @@
+"""Closed-loop lever table: trained planners (run folders) against DG and against a baseline run,
+on the closed-loop benchmark's seeded episodes, with paired bootstrap intervals.
+
+    python benchmarks/closed_loop_levers.py RUN_BASE RUN_A [RUN_B ...] [--robots 4 10 20 50]
+        [--episodes 64] [--steps 20] [--seed 777] [--covered-once] [--json out.json]
+
+Every run is scored on the same episodes (static targets; ``--covered-once`` for the saturating
+variant); each line gives the run's coverage in % of the per-step Expert, its difference to DG and
+to the first run (the baseline), in points of the Expert, with 95 % paired intervals over
+episodes. CPU time of the run's training (``metrics.json`` ``cpu_time_s``) is printed beside it,
+so levers are compared at their cost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import torch
+
+from d2coplan.evaluation import closed_loop as cl
+from d2coplan.evaluation.scoring import paired_bootstrap
+from d2coplan.experiments.closed_loop import imitation_policy
+from d2coplan.planners import read_planner
+from d2coplan.world import WorldConfig
+
+
+def _fmt(d: dict) -> str:
+    return f"{d['mean']:+.2f} [{d['low']:+.2f}, {d['high']:+.2f}]"
+
+
+def main(argv: list[str]) -> None:
+    """Score the runs and print one line per (team size, run)."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="+", type=Path)
+    ap.add_argument("--robots", type=int, nargs="+", default=[20])
+    ap.add_argument("--episodes", type=int, default=64)
+    ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=777)
+    ap.add_argument("--covered-once", action="store_true")
+    ap.add_argument("--json", type=Path, default=None)
+    a = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    world = WorldConfig()
+    cov = bool(a.covered_once)
+    out = []
+    for n in a.robots:
+        def rewards(policy):
+            return cl.episode_rewards(world, policy, n, a.steps, cov, a.episodes, a.seed)
+
+        base = {k: rewards(p) for k, p in cl.baseline_policies(world, cov, ["dg", "expert"]).items()}
+        expert = base["expert"].sum(1)
+        scale = 100.0 / float(expert.mean())
+        dg = base["dg"].sum(1) * scale
+        first = None
+        print(f"N = {n}, T = {a.steps}, {a.episodes} episodes, seed {a.seed}, covered_once={cov}: "
+              f"DG {float(dg.mean()):.2f} % of the per-step Expert")  # fmt: skip
+        for run in a.runs:
+            model, _ = read_planner(run, world)
+            mine = rewards(imitation_policy(model, world, cov)).sum(1) * scale
+            first = mine if first is None else first
+            vs_dg = paired_bootstrap(mine, dg)
+            vs_base = paired_bootstrap(mine, first)
+            m = run / "metrics.json"
+            cpu = json.loads(m.read_text()).get("cpu_time_s") if m.is_file() else None
+            row = {"run": str(run), "n_robots": n, "ratio": float(mine.mean()), "vs_dg": vs_dg,
+                   "vs_baseline": vs_base, "cpu_time_s": cpu}  # fmt: skip
+            out.append(row)
+            cpu_s = "" if cpu is None else f"  train cpu {cpu:.0f} s"
+            print(f"  {run.name:<16} {row['ratio']:6.2f}  - DG {_fmt(vs_dg)}  - baseline "
+                  f"{_fmt(vs_base)}{cpu_s}")  # fmt: skip
+    if a.json:
+        a.json.write_text(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
