@@ -66,7 +66,7 @@ def train(ranks: int, threads: int, batch: int, common: list[str], out: Path) ->
     history = read_checkpoint(out / "last.pt", "train_state")["state"]["history"]
     scale = metrics["scale"]
     seconds = sum(h["epoch_s"] for h in history)
-    scenes = scale.get("fresh_scenes_per_epoch") or scale["n_train"]  # trained on per epoch
+    scenes = scale["train_scenes_per_epoch"]  # fresh or cached, over all ranks
     metrics["samples_per_s"] = scenes * scale["n_robots"] * len(history) / seconds
     metrics["process_wall_s"] = time.perf_counter() - t0
     return metrics

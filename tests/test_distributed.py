@@ -79,7 +79,7 @@ def test_single_process_run_is_the_plain_fit_bit_for_bit(tmp_path, monkeypatch, 
     metrics = train_planner(world, run.planner, run.data, run.train, tmp_path / "a", run.seed)
     assert metrics["scale"]["world_size"] == 1 and metrics["scale"]["backend"] is None
     assert metrics["scale"]["effective_batch_size"] == run.train.batch_size
-    assert metrics["scale"]["n_train"] == metrics["scale"]["n_train_per_rank"] == 18
+    assert metrics["scale"]["train_scenes_per_epoch"] == metrics["scale"]["train_scenes_per_rank"] == 18
 
     # the recipe as it was before data parallelism: whole train split, model seeded by `seed`
     ds, _, _ = load_dataset(run.data, world, progress=False)
@@ -98,7 +98,7 @@ def test_single_process_run_is_the_plain_fit_bit_for_bit(tmp_path, monkeypatch, 
         tmp_path / "b",
         seed=run.seed,
     )
-    assert metrics["val_loss"] == ref.best_val_loss
+    assert metrics["best_val_loss"] == ref.best_val_loss
     wa = read_checkpoint(tmp_path / "a" / "last.pt")["state"]
     wb = read_checkpoint(tmp_path / "b" / "last.pt")["state"]
     assert wa["world_size"] == 1 and "ranks" not in wa
@@ -167,7 +167,7 @@ def test_two_rank_gloo_run_trains_resumes_and_refuses_another_world_size(tmp_pat
     scale = metrics["scale"]
     assert scale["world_size"] == 2 and scale["backend"] == "gloo"
     assert scale["effective_batch_size"] == 2 * scale["batch_size"] == 16
-    assert scale["n_train_per_rank"] == 9 and scale["n_train"] == 18  # 18 train scenes / 2
+    assert scale["train_scenes_per_rank"] == 9 and scale["train_scenes_per_epoch"] == 18  # 18 / 2
     state = read_checkpoint(run / "last.pt")["state"]
     assert state["world_size"] == 2 and state["epoch"] == 1
     gens = [r["generator"] for r in state["ranks"]]

@@ -148,7 +148,7 @@ def _cmd(module: str, *overrides: str, cwd: Path) -> subprocess.CompletedProcess
 
 
 REQUIRED = {
-    "val_loss",
+    "best_val_loss",
     "test_accuracy",
     "coverage_ratio_vs_expert",
     "dg_coverage_ratio_vs_expert",
@@ -170,7 +170,7 @@ def test_train_command_writes_metrics(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     metrics = json.loads((run / "metrics.json").read_text())
     assert set(metrics) >= REQUIRED
-    assert math.isfinite(metrics["val_loss"]) and 0 < metrics["val_loss"] < 5
+    assert math.isfinite(metrics["best_val_loss"]) and 0 < metrics["best_val_loss"] < 5
     assert 0 <= metrics["test_accuracy"] <= 1
     for k in ("coverage_ratio_vs_expert", "dg_coverage_ratio_vs_expert"):
         assert 0.3 < metrics[k] < 1.2, (k, metrics[k])
@@ -208,7 +208,7 @@ def test_optuna_multirun_writes_one_dir_per_job_and_optimises_the_return(tmp_pat
     for d in dirs:
         metrics = json.loads((d / "metrics.json").read_text())
         assert set(metrics) >= REQUIRED
-        losses.append(metrics["val_loss"])
+        losses.append(metrics["best_val_loss"])
     best = yaml.safe_load((sweep / "optimization_results.yaml").read_text())
     assert best["best_value"] == pytest.approx(min(losses))
 

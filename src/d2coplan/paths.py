@@ -22,6 +22,38 @@ RL_PLANNER_FILE = "rl_planner.pt"  # the RL-fine-tuned network of python -m d2co
 METRICS_FILE = "metrics.json"  # what a run measured
 PER_SCENE_FILE = "coverage_per_scene.json"  # a regime run's per-scene coverage
 CURVE_FILE = "learning_curve.png"  # an RL run's learning curve
+RUN_NOTES_FILE = "CHECKPOINTS.md"  # which file of a run folder is for what (:func:`run_notes`)
+
+#: What each file of a run folder is for, in the order :func:`run_notes` lists them.
+RUN_FILES: dict[str, str] = {
+    PLANNER_FILE: "the trained planner (best validation weights): use this one, e.g. "
+    "`planner.checkpoint=<this folder>` in `python -m d2coplan.evaluate`, `d2coplan.export` and "
+    "`d2coplan.rl` (`checkpoint=`), or `LearnedPlanner.from_checkpoint`",
+    DMP_FILE: "the trained map predictor (DMP); `evaluate.dmp_checkpoint=` and `d2coplan.rl` "
+    "(read from the run folder with `checkpoint=<this folder>`)",
+    RL_PLANNER_FILE: "the RL-fine-tuned network: `evaluate.rl_checkpoint=` of "
+    "`experiment=closed_loop`",
+    BEST_FILE: "the trainer's own copy of the best-validation weights (state dict + epoch); "
+    "the same weights as planner.pt, kept for the trainer, not needed to use the planner",
+    LAST_FILE: "the whole training state after the last finished epoch or iteration (weights, "
+    "optimiser, schedule, random state): only for continuing the run with `resume=true` "
+    "(`train.resume=true` for `d2coplan.train`) and `hydra.run.dir=<this folder>`",
+    METRICS_FILE: "what the run measured (its keys are listed in docs/guide.md, Run folders)",
+    PER_SCENE_FILE: "per-episode coverage of each planner on the test episodes",
+    CURVE_FILE: "the RL learning curve",
+    "logs": "the logger's scalars: logs/scalars/<name>.csv, a header row `step,<name>` then one "
+    "row per epoch (or iteration)",
+}
+
+
+def run_notes(folder: str | os.PathLike) -> str:
+    """The text of ``CHECKPOINTS.md`` for ``folder``: one line per :data:`RUN_FILES` entry present."""
+    folder = Path(folder)
+    lines = ["# What the files of this run folder are for", ""]
+    lines += [
+        f"- `{name}`: {what}." for name, what in RUN_FILES.items() if (folder / name).exists()
+    ]
+    return "\n".join(lines) + "\n"
 
 
 PRETRAINED = "pretrained"

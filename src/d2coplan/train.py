@@ -101,9 +101,11 @@ def _main(cfg: DictConfig, run, out: Path, main_rank: bool) -> float:
                 write_metrics(metrics, out)
         print(format_table(metrics), flush=True)
         print(f"metrics: {out / METRICS_FILE}", flush=True)
-    if metrics.get("val_loss") is None:
-        raise KeyError(f"the run returned no 'val_loss' to optimise; it returned {sorted(metrics)}")
-    return float(metrics["val_loss"])
+    if metrics.get("best_val_loss") is None:
+        raise KeyError(
+            f"the run returned no 'best_val_loss' to optimise; it returned {sorted(metrics)}"
+        )
+    return float(metrics["best_val_loss"])
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ defaults:
   - evaluate: scaling  # what python -m d2coplan.evaluate runs (evaluate.kind)
   - report: null  # scale of experiment=report: cpu | paper | tiny
   - optional experiment: null  # a preset that overrides any of the above (experiment=paper)
+  - override hydra/job_logging: when_used  # <job>.log appears only when something is logged
   - _self_
 
 seed: 0  # seeds model init, shuffling and dropout (datasets have their own data.seed)

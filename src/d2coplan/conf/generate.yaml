@@ -1,6 +1,7 @@
 # python -m d2coplan.data: generate (or reuse) a labelled dataset of scenes + Expert actions.
 defaults:
   - world: paper  # the scene geometry (conf/world/paper.yaml)
+  - override hydra/job_logging: when_used  # <job>.log appears only when something is logged
   - _self_
 
 n_scenes: 40000  # scenes to generate (the paper's dataset size)

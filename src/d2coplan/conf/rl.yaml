@@ -3,6 +3,7 @@
 defaults:
   - rl_schema  # typed schema: misspelt or ill-typed keys fail at composition
   - world: paper  # the world (conf/world); world.moving=true for moving targets
+  - override hydra/job_logging: when_used  # <job>.log appears only when something is logged
   - _self_
 
 algorithm: mappo  # mappo (centralized MultiAgentMLP critic) | ippo (per-robot critic)

@@ -92,7 +92,7 @@ def score_test(
     n = max(1, len(index))
     ci = paired_bootstrap(per["d2coplan"], per["dg"], seed=seed)
     return {
-        "test_loss": loss_sum / max(1, total),
+        "test_cross_entropy": loss_sum / max(1, total),
         "test_accuracy": correct / max(1, total),
         "coverage_ratio_vs_expert": sums["d2coplan"] / n,
         "dg_coverage_ratio_vs_expert": sums["dg"] / n,
@@ -106,7 +106,7 @@ def score_test(
 
 
 ROWS = (
-    ("val_loss", "best validation loss"),
+    ("best_val_loss", "best validation loss"),
     ("test_accuracy", "test accuracy vs Expert actions"),
     ("coverage_ratio_vs_expert", "D2CoPlan coverage / Expert"),
     ("dg_coverage_ratio_vs_expert", "DG coverage / Expert"),

@@ -18,12 +18,12 @@ import torch
 from .. import distributed
 from ..data import generate, load_or_generate
 from ..evaluation import score_test
-from ..files import atomic_write_json
+from ..files import atomic_write_json, atomic_write_text
 from ..memory import check_widths
 from ..nn import D2CoPlan, PairOverlaps, save_checkpoint
 from ..nn.layer_args import layer_kwargs, takes_edge_attr
 from ..nn.specs import from_spec, plain_data, resolve_target
-from ..paths import METRICS_FILE, PLANNER_FILE, resolve_path
+from ..paths import METRICS_FILE, PLANNER_FILE, RUN_NOTES_FILE, resolve_path, run_notes
 from ..training import TrainConfig, fit, planner_loss
 from ..world import WorldConfig
 
@@ -261,7 +261,12 @@ def _train_planner(
 
     n_eval = len(test_idx) if train.eval_trials is None else int(train.eval_trials)
     scored = test_idx[: max(1, min(n_eval, len(test_idx)))]
-    metrics: dict[str, Any] = {"val_loss": result.best_val_loss, "best_epoch": result.best_epoch}
+    metrics: dict[str, Any] = {
+        "best_val_loss": result.best_val_loss,  # train.loss on the validation split, best epoch
+        "best_epoch": result.best_epoch,
+        "loss": train.loss,
+        "ce_weight": float(train.ce_weight) if regret else None,
+    }
     metrics.update(score_test(model, world, dataset, scored, int(train.eval_batch_size), dev, seed))
     last = result.history[-1] if result.history else {}
     metrics.update(
@@ -274,9 +279,7 @@ def _train_planner(
             "train_time_s": t_train,
             "scale": {
                 "n_scenes": len(dataset),
-                "n_train": len(rank_idx) * dist.world_size,
-                "n_train_per_rank": len(rank_idx),
-                "fresh_scenes_per_epoch": _fresh_total(data, dist.world_size),
+                **_train_data(data, len(rank_idx), dist.world_size, int(train.epochs)),
                 "n_val": len(val_idx),
                 "n_test": len(test_idx),
                 "n_test_scored": len(scored),
@@ -301,6 +304,20 @@ def _train_planner(
     return distributed.broadcast(metrics, dist)
 
 
+def _train_data(data: Any, per_rank: int, world_size: int, epochs: int) -> dict[str, Any]:
+    """``metrics.json``'s ``scale`` keys that say which scenes training used: fresh ones
+    (``data.fresh_per_epoch``) or the cached train split (``per_rank`` scenes on each rank)."""
+    fresh = _fresh_total(data, world_size)
+    per_epoch = fresh if fresh else per_rank * world_size
+    return {
+        "train_data": "fresh" if fresh else "cached",
+        "train_scenes_per_epoch": per_epoch,
+        "train_scenes_per_rank": per_epoch // world_size,
+        "train_scenes_total": per_epoch * epochs if fresh else per_epoch,
+        "fresh_scenes_per_epoch": fresh,
+    }
+
+
 def _encoder_name(model: D2CoPlan) -> str:
     """``crop`` / ``full`` for the shipped encoders, else the class name."""
     name = type(model.encoder).__name__
@@ -310,7 +327,8 @@ def _encoder_name(model: D2CoPlan) -> str:
 
 
 def write_metrics(metrics: dict[str, Any], output_dir: str | Path) -> Path:
-    """``metrics.json`` in ``output_dir`` (atomic)."""
+    """``metrics.json`` in ``output_dir`` (atomic), and ``CHECKPOINTS.md`` beside it."""
     path = Path(output_dir) / METRICS_FILE
     atomic_write_json(metrics, path)
+    atomic_write_text(run_notes(output_dir), Path(output_dir) / RUN_NOTES_FILE)
     return path

@@ -16,7 +16,15 @@ from ..data.moving import MovingDataset, load_or_generate_moving, moving_config
 from ..files import atomic_write_json, atomic_write_text
 from ..nn.checkpoint import read_checkpoint, save_checkpoint, write_checkpoint
 from ..nn.dmp import DMP
-from ..paths import DMP_FILE, METRICS_FILE, PER_SCENE_FILE, PLANNER_FILE, resolve_path
+from ..paths import (
+    DMP_FILE,
+    METRICS_FILE,
+    PER_SCENE_FILE,
+    PLANNER_FILE,
+    RUN_NOTES_FILE,
+    resolve_path,
+    run_notes,
+)
 from ..training import TrainConfig
 from ..world import WorldConfig
 from .base import RegimeConfig, RegimeContext, Trained
@@ -112,7 +120,7 @@ def run_context(ctx: RegimeContext) -> tuple[dict[str, Any], Trained, dict[str, 
     ctx.timings["regime_s"] = t1 - t0
     last_stage = "action_train" if "action_train" in ctx.stages else "map_train"
     out: dict[str, Any] = {"regime": name, **metrics}
-    out["val_loss"] = ctx.stages.get(last_stage, {}).get("best_val_loss", math.nan)
+    out["best_val_loss"] = ctx.stages.get(last_stage, {}).get("best_val_loss", math.nan)
     out["stages"] = ctx.stages
     out["timings"] = ctx.timings
     out["planner_pretrained_elsewhere"] = ctx.pretrained_planner is not None
@@ -130,6 +138,7 @@ def run_context(ctx: RegimeContext) -> tuple[dict[str, Any], Trained, dict[str, 
     out.update(save_trained(ctx, trained))
     atomic_write_json(out, ctx.output_dir / METRICS_FILE)
     atomic_write_text(json.dumps(per) + "\n", ctx.output_dir / PER_SCENE_FILE)
+    atomic_write_text(run_notes(ctx.output_dir), ctx.output_dir / RUN_NOTES_FILE)
     return out, trained, per
 
 

@@ -30,7 +30,7 @@ import torch
 
 from ..files import atomic_write_text
 from ..nn.checkpoint import read_checkpoint, write_checkpoint
-from ..paths import CURVE_FILE, LAST_FILE, METRICS_FILE, RL_PLANNER_FILE
+from ..paths import CURVE_FILE, LAST_FILE, METRICS_FILE, RL_PLANNER_FILE, RUN_NOTES_FILE, run_notes
 from ..pipeline import world_of
 from ..progress import progress
 from ..regimes.run import load_dmp
@@ -295,4 +295,5 @@ def train_rl(cfg: RLConfig, out_dir: str | Path) -> dict[str, Any]:
     atomic_write_text(json.dumps(metrics, indent=2, default=str) + "\n", out / METRICS)
 
     learning_curve(out / CURVE, history, metrics.get("evaluation"))
+    atomic_write_text(run_notes(out), out / RUN_NOTES_FILE)  # after every file it names
     return metrics

@@ -154,7 +154,7 @@ def evaluate_row(
         "reuse": reuse.to_dict(),
         "train_metrics": {
             k: reuse.metrics.get(k)
-            for k in ("val_loss", "test_accuracy", "coverage_ratio_vs_expert", "scale")
+            for k in ("best_val_loss", "test_accuracy", "coverage_ratio_vs_expert", "scale")
         },
         "options": asdict(opts),
         "world": world.to_dict(),

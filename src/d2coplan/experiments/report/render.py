@@ -91,7 +91,7 @@ def render(rep: Report, sections: list[Section], machine: dict[str, Any], wall_s
         "",
         "Every number below comes from this command: evaluations always run now; trained models "
         "come from the checkpoint cache when their config was trained before (listed under "
-        "*Trained and reused models*). Paper numbers are from the paper's text, tables and SPEC.md.",
+        "*Trained and reused models*). Paper numbers are from the paper's text and tables.",
         "",
         "## Scale",
         "",
@@ -154,9 +154,23 @@ def _relative(folder: str, root: Path | None) -> str:
 
 
 def _overrides() -> list[str]:
+    """The command's overrides, absolute paths made machine-independent (:func:`portable`)."""
     try:
         from hydra.core.hydra_config import HydraConfig
 
-        return list(HydraConfig.get().overrides.task)
+        task = list(HydraConfig.get().overrides.task)
     except (ValueError, ImportError):
-        return sys.argv[1:]
+        task = sys.argv[1:]
+    return [portable(o) for o in task]
+
+
+def portable(override: str, cwd: str | Path | None = None) -> str:
+    """``key=/abs/path`` as the path relative to ``cwd`` (the launch directory) when it lies
+    inside it, else as ``key=<path>/<its last name>``; any other override unchanged."""
+    key, eq, value = override.partition("=")
+    if not eq or not Path(value).is_absolute():
+        return override
+    try:
+        return f"{key}={Path(value).relative_to(Path(cwd or Path.cwd()))}"
+    except ValueError:
+        return f"{key}=<path>/{Path(value).name}"
