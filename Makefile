@@ -1,12 +1,14 @@
-# Two commands from a fresh clone: `make train` (the default run) and `make test` (lint + tests).
+# Two commands from a fresh clone: `make train` (the default run) and `make test` (lint + tests);
+# `make docs` builds the API reference (Sphinx, warnings as errors) into build/docs/html.
 # Each creates .venv with the CPU torch wheel and the project when missing, and reuses it after.
 # ARGS passes overrides: make train ARGS="train.epochs=2 data.n_scenes=1000"
 
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.d2coplan-installed
+DOCS_STAMP := $(VENV)/.d2coplan-docs-installed
 
-.PHONY: train test install wheel-check robot-check clean-venv
+.PHONY: train test docs install wheel-check robot-check clean-venv
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -24,6 +26,16 @@ test: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
 	$(PY) -m pytest $(ARGS)
+
+$(DOCS_STAMP): pyproject.toml $(STAMP)
+	$(PY) -m pip install --quiet -e ".[test,deploy,docs]"
+	touch $(DOCS_STAMP)
+
+# the API reference from the docstrings; any Sphinx or docstring warning fails the build
+docs: $(DOCS_STAMP)
+	rm -rf build/docs docs/api/_generated
+	$(PY) -m sphinx -W --keep-going -q -b html docs/api build/docs/html
+	@echo "docs: build/docs/html/index.html"
 
 # a non-editable install of the built wheel, in a fresh venv, composes the default config
 wheel-check: $(STAMP)

@@ -18,7 +18,7 @@ trusted_modules: []  # your own modules a custom-layer checkpoint may use (as pl
 train_dmp: false  # fine-tune the DMP too (false: frozen, its weights stay bit for bit)
 collector:  # TorchRL Collector
   num_envs: 8  # episodes per batch (frames_per_batch = num_envs * max_steps)
-  iterations: 60  # PPO iterations (collector batches); ~27 min on this 2-core machine (load 2-11)
+  iterations: 60  # PPO iterations (collector batches); from the default planner.pt 36 s on a quiet 2-core CPU (docs/rl.md)
 ppo:  # ClipPPOLoss + GAE + Adam
   epochs: 2  # passes over each batch
   minibatch: 40  # frames per gradient step (sampled without replacement)
