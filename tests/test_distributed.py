@@ -79,7 +79,11 @@ def test_single_process_run_is_the_plain_fit_bit_for_bit(tmp_path, monkeypatch, 
     metrics = train_planner(world, run.planner, run.data, run.train, tmp_path / "a", run.seed)
     assert metrics["scale"]["world_size"] == 1 and metrics["scale"]["backend"] is None
     assert metrics["scale"]["effective_batch_size"] == run.train.batch_size
-    assert metrics["scale"]["train_scenes_per_epoch"] == metrics["scale"]["train_scenes_per_rank"] == 18
+    assert (
+        metrics["scale"]["train_scenes_per_epoch"]
+        == metrics["scale"]["train_scenes_per_rank"]
+        == 18
+    )
 
     # the recipe as it was before data parallelism: whole train split, model seeded by `seed`
     ds, _, _ = load_dataset(run.data, world, progress=False)

@@ -141,7 +141,12 @@ def test_same_seed_and_threads_give_the_same_bits_beside_a_cpu_burning_process(t
             b.kill()
             b.wait()
     assert all(torch.equal(w_quiet[k], w_loaded[k]) for k in w_quiet), "weights differ"
-    for key in ("best_val_loss", "test_cross_entropy", "coverage_ratio_vs_expert", "final_train_loss"):
+    for key in (
+        "best_val_loss",
+        "test_cross_entropy",
+        "coverage_ratio_vs_expert",
+        "final_train_loss",
+    ):
         assert quiet[key] == loaded[key], key
 
 

@@ -11,7 +11,7 @@ PACKAGED_CONFIG_DIR = Path(__file__).resolve().parent / "conf"
 """The config tree installed with the package (mirrors the code tree)."""
 
 #: ``$D2COPLAN_CONFIG_DIR`` when set (a folder used instead of the packaged one), else the package's.
-#: That folder is trusted code: the ``_target_``s its YAML names are imported and called.
+#: That folder is trusted code: the ``_target_`` classes its YAML names are imported and called.
 CONFIG_DIR = Path(os.environ.get("D2COPLAN_CONFIG_DIR", PACKAGED_CONFIG_DIR))
 
 PLANNER_FILE = "planner.pt"  # the trained planner (best validation weights) of a run

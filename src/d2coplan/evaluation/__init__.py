@@ -1,5 +1,7 @@
-"""Scoring planners against a reference: one-step test scenes (:mod:`.scoring`), closed-loop
-episodes (:mod:`.closed_loop`), and paired bootstrap intervals for every "A beats B" claim."""
+"""Scoring planners against a reference: one-step test scenes
+(:mod:`~d2coplan.evaluation.scoring`), closed-loop episodes
+(:mod:`~d2coplan.evaluation.closed_loop`), and paired bootstrap intervals for every "A beats B"
+claim."""
 
 from .closed_loop import (
     baseline_policies,

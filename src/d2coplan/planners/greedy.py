@@ -2,7 +2,7 @@
 
 Each greedy problem holds candidate boxes ``[N, A, 4]`` over one target map. Initial candidate values
 come from one summed-area table; after each pick only the newly covered targets (those inside the
-picked box, at most ``footprint_size``^2 cells) are summed again, in a small local table, and
+picked box, at most ``footprint_size ** 2`` cells) are summed again, in a small local table, and
 subtracted from every candidate that intersects the picked box. That is O(N * (W^2 + N * A)) per
 problem instead of the O(N^2 * A * G^2) of re-summing masks, and runs over all problems at once.
 

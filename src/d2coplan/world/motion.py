@@ -180,7 +180,7 @@ class Episodes:
 
 
 def observation_history(config: WorldConfig, episodes: Episodes) -> torch.Tensor:
-    """Robot i's observed target counts at ``t = 0 .. H-1`` inside its own window: float
+    """Robot i's observed target counts at ``t = 0, ..., H-1`` inside its own window: float
     ``[B, N, H, G, G]``."""
     check_scenes(config, episodes.next_scenes)
     mask = local_map_masks(config, episodes.robots)  # [B, N, G, G]

@@ -4,14 +4,16 @@ Runs every experiment of the paper at the scale of the ``report`` group (``conf/
 the top-level ``report`` node) and writes ``REPORT.md`` plus its figures (``figures/*.png``) and
 ``report.json`` (every number of the report) into the run dir:
 
-* **scaling** -- Fig. 4/5, D2CoPlan vs Expert and DG over team sizes (:mod:`.scaling`);
-* **table1** -- Table I, train x test team sizes (:mod:`.generalization`, the same row and table
-  code as the ``experiment=generalization_robots`` multirun, run here in-process, one row per
-  training team size, instead of as a nested Hydra sweep);
+* **scaling** -- Fig. 4/5, D2CoPlan vs Expert and DG over team sizes
+  (:mod:`~d2coplan.experiments.scaling`);
+* **table1** -- Table I, train x test team sizes (:mod:`~d2coplan.experiments.generalization`,
+  the same row and table code as the ``experiment=generalization_robots`` multirun, run here
+  in-process, one row per training team size, instead of as a nested Hydra sweep);
 * **table2** -- Table II, trained at one target density, tested at several;
-* **dmp** -- Fig. 6/7, map predictor + planner under the three regimes (:mod:`.dmp`);
+* **dmp** -- Fig. 6/7, map predictor + planner under the three regimes
+  (:mod:`~d2coplan.experiments.dmp`);
 * **closed_loop** -- the report's planner fine-tuned by RL (cached like a model) and every planner
-  in closed loop (:mod:`..closed_loop`): table and coverage-over-time plot.
+  in closed loop (:mod:`~d2coplan.experiments.closed_loop`): table and coverage-over-time plot.
 
 Every learned planner comes from :func:`d2coplan.reuse.train_or_reuse` (one planner serves the
 scaling experiment, Table I's 20-robot row, Table II and the DMP regimes' pre-trained planner), and
