@@ -1,4 +1,4 @@
-"""Moving targets are counted (SPEC "Moving targets"): a cell holding k targets adds k to coverage,
+"""Moving targets are counted (docs/conventions.md): a cell holding k targets adds k to coverage,
 to every greedy gain and to the env's reward; bool occupancy is one target per cell."""
 
 from __future__ import annotations

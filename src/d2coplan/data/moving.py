@@ -2,11 +2,11 @@
 
 Stored per episode: the target counts of every step ``t = 0 .. H`` (``[S, H+1, G, G]`` of
 :func:`~d2coplan.world.count_dtype`, uint8 at paper values: a cell holds k targets), robots int16
-``[S, N, 2]`` and Expert labels int8 ``[S, N]`` computed on the counts at ``t = H`` (SPEC: targets
-are counted). The DMP's training target stays occupancy (``counts > 0``).
-Robot histories ``[N, H, G, G]`` are rebuilt per batch, never stored. Caching mirrors
-:mod:`d2coplan.data.dataset`: a key over config, sizes, seed, chunking and format; a checksum over
-the payload; atomic writes; a missing, stale or corrupted file is regenerated.
+``[S, N, 2]`` and Expert labels int8 ``[S, N]`` computed on the counts at ``t = H``
+(docs/conventions.md: targets are counted). The DMP's training target stays occupancy
+(``counts > 0``). Robot histories ``[N, H, G, G]`` are rebuilt per batch, never stored. Caching
+mirrors :mod:`d2coplan.data.dataset`: a key over config, sizes, seed, chunking and format; a
+checksum over the payload; atomic writes; a missing, stale or corrupted file is regenerated.
 """
 
 from __future__ import annotations

@@ -9,15 +9,15 @@ step only:
   last ``H`` observations (channel ``h`` = what it saw at step ``t - H + 1 + h``, i.e. ``X`` at that
   step inside the window of its cell at that step) and, privileged, ``next_targets = X_{t+1}``.
 * Action ``a_t``; the step first moves the targets (``X_t -> X_{t+1}``), then scores the footprints
-  swept from ``p_t`` by ``a_t`` on ``X_{t+1}`` (SPEC: every coverage score uses the next step's
-  targets), then moves the robots to ``p_{t+1}`` (clipped). For static targets the reward is exactly
-  ``coverage(world, Scenes(X_0, p_t), a_t)``.
+  swept from ``p_t`` by ``a_t`` on ``X_{t+1}`` (docs/conventions.md: every coverage score uses the
+  next step's targets), then moves the robots to ``p_{t+1}`` (clipped). For static targets the
+  reward is exactly ``coverage(world, Scenes(X_0, p_t), a_t)``.
 * Moving targets follow :mod:`d2coplan.world.motion` and the world ran ``H - 1`` steps with the
   robots at ``p_0`` before the episode starts, so the first observation is a full history and equals
   :func:`~d2coplan.world.motion.sample_episodes`'s sample for the same generator state.
 * ``covered_once``: a cell counts when it holds a target (an identity, for moving targets) never
   covered before in the episode; covering it marks every target in it as covered.
-* Moving targets are counted (SPEC "Moving targets"): a cell holding k targets adds k to the
+* Moving targets are counted (docs/conventions.md): a cell holding k targets adds k to the
   reward (team and marginal), and every moving-target map (observed windows and maps, their history,
   the privileged maps) holds targets per cell as :func:`~d2coplan.world.count_dtype` (uint8 at paper
   values, bounded by :func:`~d2coplan.world.max_targets_per_cell`); ``covered_once`` counts each

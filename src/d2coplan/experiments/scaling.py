@@ -5,7 +5,7 @@ For every team size N in ``evaluate.n_robots`` it samples ``evaluate.trials`` sc
 records the targets covered (mean, median, quartiles) and each scene's ratio to the Expert.
 
 Runtime is the wall time of one decision (one scene), the median over ``evaluate.timing_trials``
-scenes after one warm-up call, under three conventions (SPEC "The planners"):
+scenes after one warm-up call, under three conventions (docs/conventions.md):
 
 * ``team_s`` — one planner call over the whole team on this machine (what a simulator pays);
 * ``per_robot_s`` — what one robot pays when each robot runs its own copy in parallel: DG is the

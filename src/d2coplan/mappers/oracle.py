@@ -1,4 +1,4 @@
-"""The Oracle mapper: planners see the ground-truth next-step maps (SPEC "Oracle")."""
+"""The Oracle mapper: planners see the ground-truth next-step maps (docs/conventions.md)."""
 
 from __future__ import annotations
 

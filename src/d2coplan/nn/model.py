@@ -195,7 +195,7 @@ class D2CoPlan(nn.Module):
         return cls(**spec, trusted_modules=trusted_modules)
 
     def reset_parameters(self) -> None:
-        """Xavier-normal conv/linear weights and zero biases (SPEC); other layers keep their own init."""
+        """Xavier-normal conv/linear weights and zero biases (authors' code); other layers keep their own init."""
         for m in self.modules():
             if isinstance(m, nn.Conv2d | nn.Linear | PygLinear):
                 if isinstance(m.weight, nn.parameter.UninitializedParameter):

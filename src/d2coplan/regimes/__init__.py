@@ -1,4 +1,4 @@
-"""Training regimes for the map predictor and the planner (SPEC "The map predictor (DMP)").
+"""Training regimes for the map predictor and the planner (docs/conventions.md).
 
 One small module per regime, each a config dataclass (its stages are
 :class:`~d2coplan.training.TrainConfig` fields) and a ``train(ctx) -> Trained`` function that says

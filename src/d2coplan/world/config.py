@@ -66,7 +66,7 @@ def _check_sigmas(value: Any) -> tuple[float, ...]:
 
 @dataclass(unsafe_hash=True)  # not frozen: Hydra types the world group with it (read-only nodes)
 class WorldConfig:
-    """Geometry and randomness of one coverage scene (SPEC "The world"); defaults are the paper's.
+    """Geometry and randomness of one scene (docs/conventions.md); defaults are the paper's.
 
     Every field is validated at construction with an error naming the field, the value and the
     allowed range.
@@ -82,7 +82,7 @@ class WorldConfig:
     sigmas: tuple[float, ...] = (20.0, 30.0, 40.0, 50.0)  # bump widths, drawn uniformly
     flip_prob: float = 0.5  # probability that a bump is negated
     graph_shift: str = "spectral"  # "spectral" (A / lambda_max) or "symmetric" (D^-1/2 A D^-1/2)
-    moving: bool = False  # targets move linearly (SPEC "Moving targets"); False = static scenes
+    moving: bool = False  # targets move linearly (docs/conventions.md); False = static scenes
     max_speed: int = 2  # moving targets: integer velocity per axis in [-v, v]
     shared_velocity: bool = False  # moving targets: one velocity for all targets of a scene
     history: int = 3  # moving targets: observed steps stacked for the map predictor

@@ -1,4 +1,4 @@
-"""Moving targets (SPEC "Moving targets"): linear motion with reflection, and episode samples.
+"""Moving targets (docs/conventions.md): linear motion with reflection, and episode samples.
 
 Conventions (written down here because the paper leaves them open):
 
@@ -11,7 +11,7 @@ Conventions (written down here because the paper leaves them open):
   ``G - 1`` by ``d`` cells lands on ``G - 1 - d`` and its velocity on that axis flips sign (likewise
   past ``0``). Over ``t`` steps this is the closed form ``q = (p + v t) mod 2(G-1)``, then
   ``q -> 2(G-1) - q`` when ``q > G-1`` (exact for ``|v| <= G-1``; :func:`move_targets` uses it).
-* Several targets may share a cell after moving. **Targets are counted** (SPEC "Moving targets"):
+* Several targets may share a cell after moving. **Targets are counted** (docs/conventions.md):
   :func:`target_counts` gives targets per cell, and every planner input map, Expert gain and label,
   coverage score and observed map holds those counts, i.e. a cell holding k targets adds k. Only
   the DMP predicts occupancy (``counts > 0``, :func:`target_occupancy`), as in the paper.

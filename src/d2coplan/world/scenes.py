@@ -109,7 +109,7 @@ def check_scenes(config: WorldConfig, scenes: Scenes) -> None:
 def mixture_weights(
     config: WorldConfig, n_scenes: int, generator: torch.Generator | None = None
 ) -> torch.Tensor:
-    """SPEC's Gaussian mixture over cells, shifted by its minimum: float ``[B, G*G]`` >= 0 (unnormalised)."""
+    """The scene's Gaussian mixture over cells, shifted by its minimum: float ``[B, G*G]`` >= 0 (unnormalised)."""
     g, k_max = config.grid, config.max_components
     k = torch.randint(
         config.min_components, config.max_components + 1, (n_scenes,), generator=generator
@@ -136,7 +136,7 @@ def mixture_weights(
 def mixture_density(
     config: WorldConfig, n_scenes: int, generator: torch.Generator | None = None
 ) -> torch.Tensor:
-    """Sample SPEC's Gaussian-mixture categorical density over cells: float ``[B, G*G]``, rows sum to 1."""
+    """Sample the Gaussian-mixture categorical density over cells: float ``[B, G*G]``, rows sum to 1."""
     w = mixture_weights(config, n_scenes, generator)
     return w / w.sum(dim=1, keepdim=True)
 

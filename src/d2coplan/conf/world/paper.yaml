@@ -1,4 +1,4 @@
-# The paper's world (SPEC "The world"); fields of d2coplan.world.WorldConfig.
+# The paper's world (docs/conventions.md); fields of d2coplan.world.WorldConfig.
 defaults:
   - world_schema  # typed schema: misspelt or ill-typed keys fail at composition
   - _self_
@@ -13,7 +13,7 @@ max_components: 30  # most Gaussian bumps in the target mixture
 sigmas: [20.0, 30.0, 40.0, 50.0]  # bump widths, drawn uniformly per bump
 flip_prob: 0.5  # probability that a bump is negated
 graph_shift: spectral  # spectral (A / lambda_max) | symmetric (D^-1/2 A D^-1/2)
-moving: false  # targets move linearly (SPEC "Moving targets"); false = static scenes
+moving: false  # targets move linearly (docs/conventions.md); false = static scenes
 max_speed: 2  # moving targets: integer velocity per axis in [-v, v]
 shared_velocity: false  # moving targets: one velocity for all targets of a scene
 history: 3  # moving targets: observed steps stacked as channels for the map predictor

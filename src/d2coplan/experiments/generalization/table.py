@@ -33,7 +33,7 @@ PAPER: dict[str, dict[float, dict[float, float]]] = {
     # Table II: trained at 15 % target density, tested at 5 / 15 / 25 / 50 %
     "density": {0.15: {0.05: 91.40, 0.15: 93.20, 0.25: 93.46, 0.5: 93.46}},
 }
-"""The paper's values (SPEC "Results to reproduce"), in percent."""
+"""The paper's values (its Tables I and II), in percent."""
 
 
 def _fmt(axis: str, v: float) -> str:
