@@ -211,6 +211,15 @@ def plan(command: str) -> tuple[str, list[str] | None, dict[str, str]]:
     return "run", ["-m", tokens[2], *_with_tiny(args, _tiny(entry, args))], env
 
 
+def _untracked() -> set[str]:
+    """Files under src/ and examples/ that git does not track (ignored ones too), but bytecode."""
+    out = subprocess.run(
+        ["git", "ls-files", "--others", "--", "src", "examples"],
+        cwd=ROOT, capture_output=True, text=True, check=True,
+    ).stdout.split()  # fmt: skip
+    return {f for f in out if "__pycache__" not in f and not f.endswith(".pyc")}
+
+
 def run_page(page: Path, folder: Path, cache: Path) -> list[tuple[str, str, int, str]]:
     """Every command of ``page`` in ``folder``: ``(command, what, returncode, output tail)``.
 
@@ -290,6 +299,7 @@ def test_the_pages_have_shell_commands_and_the_parser_sees_them():
 def test_every_documented_command_runs(tmp_path):
     """All pages, two at a time; a failure names the page, the command and its output."""
     cache = tmp_path / "cache"
+    before = _untracked()
     with ThreadPoolExecutor(max_workers=2) as pool:
         futures = {
             page: pool.submit(run_page, page, tmp_path / page.stem, cache)
@@ -304,6 +314,8 @@ def test_every_documented_command_runs(tmp_path):
         if rc
     ]
     assert not failed, "\n\n".join(failed)
+    # nothing a page runs writes into the repository (an export beside the shipped planner did)
+    assert _untracked() <= before, sorted(_untracked() - before)
     ran = {name: [c for c, *_ in res] for name, res in results.items()}
     for page in futures:  # every command of every page ran (none skipped after a failure)
         assert ran[page.name] == fenced_commands(page.read_text()), page.name
