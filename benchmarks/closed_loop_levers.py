@@ -47,10 +47,13 @@ def main(argv: list[str]) -> None:
     cov = bool(a.covered_once)
     out = []
     for n in a.robots:
-        def rewards(policy):
+
+        def rewards(policy, n=n):
             return cl.episode_rewards(world, policy, n, a.steps, cov, a.episodes, a.seed)
 
-        base = {k: rewards(p) for k, p in cl.baseline_policies(world, cov, ["dg", "expert"]).items()}
+        base = {
+            k: rewards(p) for k, p in cl.baseline_policies(world, cov, ["dg", "expert"]).items()
+        }
         expert = base["expert"].sum(1)
         scale = 100.0 / float(expert.mean())
         dg = base["dg"].sum(1) * scale

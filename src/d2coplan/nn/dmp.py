@@ -197,7 +197,7 @@ class DMP(nn.Module):
 def reach_mask(window: torch.Tensor, speed: int) -> torch.Tensor:
     """Cells within ``speed`` (Chebyshev) of a cell holding a target in ``window`` (``[n, W, W]``
     counts or bool): bool ``[n, 1, W, W]``, the cells a seen target can occupy one step later
-    (SPEC "Moving targets": each velocity component is at most ``speed``; reflection keeps it)."""
+    (docs/conventions.md: each velocity component is at most ``speed``; reflection keeps it)."""
     if isinstance(speed, bool) or not isinstance(speed, int) or speed < 0:
         raise ValueError(f"speed={speed!r} is out of range; allowed: an int >= 0")
     if window.dim() != 3:
