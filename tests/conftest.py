@@ -16,6 +16,7 @@ TINY_TRAIN = [
     "data.n_scenes=30",
     "data.n_robots=6",
     "data.fresh_per_epoch=null",
+    "data.rollout_fraction=0",  # rollout states come with fresh scenes only
     "train.epochs=1",
     "train.batch_size=8",
     "train.progress=false",

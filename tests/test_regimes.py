@@ -237,6 +237,7 @@ def _design_card(tmp_path: Path, run_dir: Path, *extra: str) -> tuple[dict, str]
         "planner.gnn.features=[16,8]",
         "data.n_scenes=30",  # the static planner that pretrain_source=static trains (tiny)
         "data.fresh_per_epoch=null",
+        "data.rollout_fraction=0",
         "train.epochs=1",
         "train.batch_size=8",
         "regime.data.n_scenes=10",

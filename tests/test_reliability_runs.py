@@ -104,6 +104,7 @@ def test_a_plugin_target_that_names_nothing_it_runs_is_refused(
 #: the default planner (counts encoder, greedy layer) with 20 robots: a batch has ~900 edges, so the
 #: backward of ``lin_dst(x)[dst]`` has > 32 768 elements, where torch's CPU kernel goes parallel
 SAME_BITS = [*TINY_WORLD, "data.n_scenes=30", "data.n_robots=20", "data.fresh_per_epoch=null",
+             "data.rollout_fraction=0",
              "train.epochs=1", "train.batch_size=8", "train.progress=false", "train.threads=2",
              "train.loss=cross_entropy"]  # fmt: skip
 

@@ -10,7 +10,7 @@ seed: 0  # dataset seed (independent of the model seed)
 cache_dir: ${oc.env:D2COPLAN_CACHE,.cache/d2coplan}  # cache folder; relative = to the launch dir
 chunk: 2000  # scenes labelled per chunk (part of the cache key)
 fresh_per_epoch: 2000  # new training scenes per epoch (seed stream fresh_data); null = the cached train split
-rollout_fraction: 0.0  # share of each epoch's fresh scenes that are states of closed-loop rollouts (DAgger), Expert-labelled
+rollout_fraction: 0.5  # share of each epoch's fresh scenes that are states of closed-loop rollouts (DAgger), Expert-labelled
 rollout_steps: 20  # episode length T of those rollouts (every visited state is kept)
 rollout_policy: planner  # who drives the rollouts: planner (the model being trained: DAgger) | expert | dg
 rollout_covered_once: false  # rollout states keep only the targets not covered yet in their episode

@@ -13,6 +13,7 @@ planner:  # the paper's network
     features: [512, 128]  # two graph-filter layers of 512 and 128 features (paper)
 data:  # the paper's data: its 24 000 cached training scenes, passed over 1 500 times
   fresh_per_epoch: null  # no new scenes per epoch
+  rollout_fraction: 0.0  # and no rollout states (they are drawn with the fresh scenes)
 evaluate:  # the scaling experiment at the paper's size
   trials: 1000  # paper: 1000 Monte Carlo trials per team size
   timing_trials: 100  # decisions timed per team size

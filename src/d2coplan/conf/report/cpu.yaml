@@ -32,6 +32,6 @@ label: D2CoPlan  # the planner above: the default recipe
 compare:  # the paper's network beside it, on the same scenes (applied on top of the dicts above)
   label: paper network
   planner: {encoder: {_target_: d2coplan.nn.FullMapEncoder, sparse_first_conv: true}, gnn: {features: [512, 128], layer: {_target_: d2coplan.nn.GraphFilter}, edges: null}}  # the paper's D2CoPlan (full encoder [4, 8, 16], GNN [512, 128])
-  data: {n_scenes: 2000, fresh_per_epoch: null}  # 2 000 cached scenes (60/20/20 split); paper: 40 000
+  data: {n_scenes: 2000, fresh_per_epoch: null, rollout_fraction: 0.0}  # 2 000 cached scenes (60/20/20 split); paper: 40 000
   train: {epochs: 8, batch_size: 64, loss: cross_entropy}  # paper: 1 500 epochs, cross-entropy
   parts: [scaling, table1, table2, dmp]

@@ -10,7 +10,7 @@ note: the paper's scale (40 000 scenes, 1 500 epochs, 1 000 trials); meant for a
 device: auto  # cuda when available
 world: {}  # the paper's world (conf/world/paper.yaml)
 planner: {encoder: {_target_: d2coplan.nn.FullMapEncoder, sparse_first_conv: true}, gnn: {features: [512, 128], layer: {_target_: d2coplan.nn.GraphFilter}, edges: null}}  # pinned to the paper's D2CoPlan (full encoder, GNN [512, 128])
-data: {n_scenes: 40000, chunk: 2000, fresh_per_epoch: null}  # training scenes per planner (60/20/20 split)
+data: {n_scenes: 40000, chunk: 2000, fresh_per_epoch: null, rollout_fraction: 0.0}  # training scenes per planner (60/20/20 split)
 train: {epochs: 1500, batch_size: 64, progress: false, logger: csv, eval_trials: 1000, loss: cross_entropy}  # paper schedule and loss
 train_n_robots: 20  # the planner of scaling, Table II and the DMP regimes (paper: 20)
 scaling: {planners: [expert, dg, random, d2coplan, expert_loop], n_robots: [4, 6, 8, 10, 20, 30, 40, 50], trials: 1000, timing_trials: 100, batch_size: 100}  # paper: 1000 trials

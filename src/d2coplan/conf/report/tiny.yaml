@@ -10,7 +10,7 @@ note: smoke test of every part (40 x 40 grid, 1 epoch); the numbers mean nothing
 device: null  # null: keep the top-level device
 world: {grid: 40, step: 8, sensing_range: 3, comm_range: 12.0}  # merged onto world for every part
 planner: {gnn: {features: [16, 8]}}  # merged onto planner (the crop encoder; small and fast)
-data: {n_scenes: 30, fresh_per_epoch: null}  # training scenes per planner (60/20/20 split)
+data: {n_scenes: 30, fresh_per_epoch: null, rollout_fraction: 0.0}  # training scenes per planner (60/20/20 split)
 train: {epochs: 1, batch_size: 8, progress: false, logger: none, eval_trials: 4}  # merged onto train
 train_n_robots: 20  # the planner of scaling, Table II and the DMP regimes
 scaling: {planners: [expert, dg, random, d2coplan], n_robots: [4, 8], trials: 4, timing_trials: 2, batch_size: 4}  # merged onto evaluate/scaling.yaml
