@@ -26,6 +26,7 @@ from pathlib import Path
 import torch
 
 from d2coplan.envs import (
+    TARGETS_KEY,
     UNCOVERED_KEY,
     CoverageEnv,
     D2CoPlanPolicy,
@@ -63,7 +64,7 @@ def one_step(model, world: WorldConfig, drops: list[float], scenes: int, robots:
     return out
 
 
-def closed_loop(model, world, drops, episodes, steps, robots, seed):
+def closed_loop(model, world, drops, episodes, steps, robots, seed, covered_once=False):
     """Per-step team coverage ``{(planner, p): [E, T]}`` and the Expert's, same seeded episodes."""
     rounds = message_rounds(model)
 
@@ -74,17 +75,18 @@ def closed_loop(model, world, drops, episodes, steps, robots, seed):
             n_robots=robots,
             world=world,
             max_steps=steps,
-            covered_once=True,
+            covered_once=covered_once,
             seed=seed,
             comm=comm,
         )
         env.set_seed(seed)
         return env.rollout(steps, policy)["next", "agents", "reward"][..., 0, 0].double()
 
-    out = {("expert", None): run(PlannerPolicy(Expert(world), world, UNCOVERED_KEY), None)}
+    key = UNCOVERED_KEY if covered_once else TARGETS_KEY
+    out = {("expert", None): run(PlannerPolicy(Expert(world), world, key), None)}
     for p in [*drops, 1.0]:
-        out[("d2coplan", p)] = run(D2CoPlanPolicy(model, world, covered_once=True), p)
-        dg = DecentralizedPolicy(DecentralizedGreedy(world), world, covered_once=True)
+        out[("d2coplan", p)] = run(D2CoPlanPolicy(model, world, covered_once=covered_once), p)
+        dg = DecentralizedPolicy(DecentralizedGreedy(world), world, covered_once=covered_once)
         out[("dg", p)] = run(dg, p)
     return out
 
@@ -102,6 +104,11 @@ def main() -> None:
     ap.add_argument("--robots", type=int, default=20)
     ap.add_argument("--seed", type=int, default=777)
     ap.add_argument("--checkpoint", default=str(PRETRAINED / "default_planner.pt"))
+    ap.add_argument(
+        "--covered-once",
+        action="store_true",
+        help="closed loop with covered_once (saturates: every planner near 100 % of the Expert)",
+    )
     ap.add_argument("--json", default=None, help="also write the numbers here")
     args = ap.parse_args()
     drops = [float(x) for x in args.drops.split(",")]
@@ -133,9 +140,11 @@ def main() -> None:
             "loss_dg": lb,
         }
 
-    loop = closed_loop(model, world, drops, args.episodes, args.steps, args.robots, args.seed)
+    cov = bool(args.covered_once)
+    loop = closed_loop(model, world, drops, args.episodes, args.steps, args.robots, args.seed, cov)
     print(
-        f"\n## closed loop: {args.episodes} episodes x {args.steps} steps, covered_once, "
+        f"\n## closed loop: {args.episodes} episodes x {args.steps} steps, "
+        f"{'covered_once' if cov else 'static, no covered_once'}, "
         f"N = {args.robots}, points of Expert (paired 95 % CI)"
     )
     print("| drop | D2CoPlan | DG | D2CoPlan - DG | D2CoPlan vs drop 0 | DG vs drop 0 |")

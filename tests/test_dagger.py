@@ -213,3 +213,20 @@ def test_cost_to_go_equals_brute_force_rollouts_on_a_tiny_world(cov: bool) -> No
         assert torch.equal(labels[s, keep], team[s, keep]) and torch.equal(
             g2[s, keep], gains[s, keep]
         )
+
+
+def test_k_hops_on_a_layer_without_k_warns_that_it_does_nothing() -> None:
+    """The default GreedyConv has one hop per layer: k_hops=2 gave bit-for-bit the k_hops=1 run
+    (measured in the closed-loop lever search), so the config says so instead of staying silent."""
+    from d2coplan.hydra_config import compose_config
+    from d2coplan.pipeline import build_model
+
+    cfg = compose_config(["planner.gnn.k_hops=2"])
+    with pytest.warns(UserWarning, match=r"k_hops=2 has no effect: GreedyConv takes no K"):
+        build_model(cfg.planner, cfg.world)
+    cfg = compose_config(["planner.gnn.k_hops=2", "planner/gnn/layer=graph_filter"])
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert build_model(cfg.planner, cfg.world).gnn[0].K == 2

@@ -10,6 +10,7 @@ import dataclasses
 import functools
 import math
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +23,7 @@ from ..files import atomic_write_json, atomic_write_text
 from ..memory import check_widths
 from ..nn import D2CoPlan, PairOverlaps, save_checkpoint
 from ..nn.layer_args import layer_kwargs, takes_edge_attr
+from ..nn.model import accepts
 from ..nn.specs import from_spec, plain_data, resolve_target
 from ..paths import METRICS_FILE, PLANNER_FILE, RUN_NOTES_FILE, resolve_path, run_notes
 from ..training import TrainConfig, fit, planner_loss
@@ -93,6 +95,13 @@ def build_model(planner: Any, world: WorldConfig) -> D2CoPlan:
     if takes_edge_attr(cls) and not no_edges:
         width = _edge_width(parts.get("edges"), world, trusted)
     parts["layer"] = {"_target_": layer["_target_"], **layer_kwargs(cls, layer, width)}
+    if int(gnn.k_hops) != 1 and not accepts(cls, "K"):
+        warnings.warn(
+            f"planner.gnn.k_hops={gnn.k_hops} has no effect: {cls.__name__} takes no K (one hop "
+            "per layer); more hops need a layer with K (planner/gnn/layer=graph_filter | tag) "
+            "or more layers (planner.gnn.features)",
+            stacklevel=2,
+        )
     return D2CoPlan(
         grid=int(world.grid),
         step=int(world.step),
