@@ -10,12 +10,13 @@ from .dataset import (
     unpack_targets,
 )
 from .moving import MovingDataset, episodes_to_batch, generate_moving, load_or_generate_moving
-from .rollout import ROLLOUT_POLICIES, labelled_states, rollout_states
+from .rollout import ROLLOUT_POLICIES, labelled_states, rollout_policy, rollout_states
 
 __all__ = [
     "MovingDataset",
     "ROLLOUT_POLICIES",
     "labelled_states",
+    "rollout_policy",
     "rollout_states",
     "episodes_to_batch",
     "generate_moving",

@@ -19,7 +19,7 @@ from collections.abc import Callable
 
 import torch
 
-from ..planners import Expert
+from ..planners import Expert, LearnedPlanner, make_planner
 from ..world import Scenes, WorldConfig, chosen_footprints, next_cells, sample_scenes, union_mask
 from .cost_to_go import with_cost_to_go
 from .dataset import SceneDataset, pack_targets
@@ -27,6 +27,22 @@ from .dataset import SceneDataset, pack_targets
 ROLLOUT_POLICIES = ("planner", "expert", "dg")
 """Who acts in the rollouts of ``data.rollout_policy``: the current planner (DAgger), or a fixed
 baseline whose trajectories the Expert labels."""
+
+
+def rollout_policy(
+    who: str, world: WorldConfig, model: torch.nn.Module | None, device: torch.device | str = "cpu"
+) -> Callable[[Scenes], torch.Tensor]:
+    """The planner that drives the rollouts of ``data.rollout_policy``: ``planner`` wraps
+    ``model`` (the network being trained, as it is now, in eval mode), else a registered baseline."""
+    if who not in ROLLOUT_POLICIES:
+        raise ValueError(f"rollout_policy={who!r} is unknown; allowed: {list(ROLLOUT_POLICIES)}")
+    if who == "planner":
+        if model is None:
+            raise ValueError(
+                "data.rollout_policy=planner needs the model being trained (model=...)"
+            )
+        return LearnedPlanner(model, world, device)
+    return make_planner(who, world)
 
 
 @torch.no_grad()

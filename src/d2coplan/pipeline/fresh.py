@@ -8,8 +8,7 @@ from typing import Any
 
 import torch
 
-from ..data import generate, labelled_states, rollout_states
-from ..planners import LearnedPlanner, make_planner
+from ..data import generate, labelled_states, rollout_policy, rollout_states
 from ..seeds import BLOCK, stream_generator
 from ..world import WorldConfig
 
@@ -64,11 +63,6 @@ def fresh_batches(
     if frac > 0 and who == "planner" and model is None:
         raise ValueError("data.rollout_policy=planner needs the model being trained (model=...)")
 
-    def rollout_policy():
-        if who == "planner":
-            return LearnedPlanner(model, world, device)
-        return make_planner(who, world)
-
     base = int(data.n_robots)
     sizes = [int(k) for k in (getattr(data, "team_sizes", None) or [base])]
     # each team size gets an equal share of the epoch's robot-samples (n scenes of data.n_robots)
@@ -81,7 +75,7 @@ def fresh_batches(
                       purpose="fresh_data", first_chunk=first, gains=gains)  # fmt: skip
         if n_roll:
             gen = stream_generator("dagger", int(data.seed), first % BLOCK)
-            states = rollout_states(world, rollout_policy(), n_roll, k,
+            states = rollout_states(world, rollout_policy(who, world, model, device), n_roll, k,
                                     int(data.rollout_steps), gen,
                                     bool(data.rollout_covered_once))  # fmt: skip
             ds = ds.concat(labelled_states(world, states, gains, int(data.seed), horizon, gen,
