@@ -330,6 +330,7 @@ def test_ill_typed_value_in_any_group_fails_at_composition(hydra_conf, override)
         ("train.lr_min=-0.01", "train.lr_min=-0.01"),
         ("train.batch_size=0", "train.batch_size=0"),
         ("train.eval_batch_size=0", "train.eval_batch_size=0"),
+        ("train.comm_drop=1.0", "train.comm_drop=1.0 is out of range; allowed: [0, 1)"),
         ("planner.gnn.features=[0]", "planner.gnn.features"),
         ("data.n_scenes=2", "data.n_scenes=2"),
         ("evaluate.batch_size=0", "evaluate.batch_size=0"),

@@ -70,6 +70,7 @@ def test_reuse_key_covers_what_determines_the_model() -> None:
         "planner.gnn.features=[64,32]",
         "train.loss=cross_entropy",
         "train.ce_weight=0.5",
+        "train.comm_drop=0.3",
         "seed=1",
     ):
         assert planner_key(_cfg(o)) != base, o

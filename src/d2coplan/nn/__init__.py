@@ -15,7 +15,7 @@ from .encoder import CropMapEncoder, FullMapEncoder, MapEncoder, conv_pool_sizes
 from .graph_filter import GraphFilter, graph_filter_dense
 from .greedy_conv import GreedyConv
 from .head import ActionHead
-from .lossy import layer_rounds, lossy_layer, message_rounds
+from .lossy import check_lossy, layer_rounds, lossy_layer, message_rounds
 from .model import D2CoPlan
 from .offset_conv import OffsetConv
 from .perf import deterministic_kernels, flush_denormals, keep_freed_memory
@@ -57,6 +57,7 @@ __all__ = [
     "load_model",
     "load_state_dict_checked",
     "save_checkpoint",
+    "check_lossy",
     "layer_rounds",
     "lossy_layer",
     "message_rounds",

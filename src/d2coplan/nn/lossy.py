@@ -34,6 +34,30 @@ def message_rounds(model: nn.Module) -> int:
     return sum(layer_rounds(layer) for layer in model.gnn)
 
 
+def _check_layer(layer: nn.Module) -> None:
+    """Raise unless lost messages are modelled for ``layer``."""
+    if isinstance(layer, GCNConv):
+        raise ValueError(
+            "lost messages are not modelled for GCNConv: its normalisation needs the sender's "
+            "degree of the same round; use GraphFilter, TAGConv, GreedyConv, OffsetConv, GAT, SAGE"
+        )
+    if isinstance(layer, TAGConv) and layer.normalize:
+        raise ValueError("lost messages are not modelled for TAGConv(normalize=True)")
+
+
+def check_lossy(model: nn.Module) -> None:
+    """Raise, naming the layer, unless every graph layer of ``model`` (``model.gnn``) models lost
+    messages (before any work: e.g. ``train.comm_drop > 0``)."""
+    gnn = getattr(model, "gnn", None)
+    if not isinstance(gnn, nn.ModuleList):
+        raise ValueError(
+            f"lost messages need a D2CoPlan network (graph layers in .gnn), got "
+            f"{type(model).__name__}"
+        )
+    for layer in gnn:
+        _check_layer(layer)
+
+
 def _edges(
     edge_index: torch.Tensor, edge_weight: torch.Tensor | None, keep: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -55,11 +79,7 @@ def lossy_layer(
         raise ValueError(
             f"{type(layer).__name__} takes {layer_rounds(layer)} rounds, got {len(masks)}"
         )
-    if isinstance(layer, GCNConv):
-        raise ValueError(
-            "lost messages are not modelled for GCNConv: its normalisation needs the sender's "
-            "degree of the same round; use GraphFilter, TAGConv, GreedyConv, OffsetConv, GAT, SAGE"
-        )
+    _check_layer(layer)
     if isinstance(layer, GraphFilter):
         k1, f_out, f_in = layer.K + 1, layer.out_channels, layer.in_channels
         if f_out <= f_in:
@@ -76,8 +96,6 @@ def lossy_layer(
             out = torch.cat(taps, dim=1) @ layer.weight.reshape(k1 * f_in, f_out)
         return out + layer.bias if layer.bias is not None else out
     if isinstance(layer, TAGConv):
-        if layer.normalize:
-            raise ValueError("lost messages are not modelled for TAGConv(normalize=True)")
         out, x = layer.lins[0](h), h
         for r, lin in enumerate(layer.lins[1:]):
             ei, w = _edges(edge_index, edge_weight, masks[r])

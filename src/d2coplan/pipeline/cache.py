@@ -115,6 +115,8 @@ def planner_key_payload(config: Config) -> dict[str, Any]:
     data = _strip(_plain(config.data), ("cache_dir",))
     planner = _strip(_plain(config.planner), ("checkpoint",))
     train = _strip(_plain(config.train), TRAIN_KEYS_IGNORED)
+    if not train.get("comm_drop"):  # 0 trains exactly as before the key existed: same cache key
+        train.pop("comm_drop", None)
     return {
         "version": CACHE_VERSION,
         "kind": "planner",

@@ -213,7 +213,7 @@ def _train_planner(
         seed=int(seed),
         context={"world": world.to_dict(), "data": data_key, "planner": model.spec},
         dist=dist,
-        val_loss_fn=planner_loss(model, train),  # no DDP collective in validation
+        val_loss_fn=planner_loss(model, train, lossless=True),  # no DDP collective, no drops
     )
     t_train = time.perf_counter() - t0 - t_data
     if not dist.is_main:  # rank 0 scores and writes; every rank returns its metrics
@@ -230,6 +230,7 @@ def _train_planner(
         "best_epoch": result.best_epoch,
         "loss": train.loss,
         "ce_weight": float(train.ce_weight) if regret else None,
+        "comm_drop": float(train.comm_drop),  # messages lost in training only; scoring keeps all
     }
     metrics.update(score_test(model, world, dataset, scored, int(train.eval_batch_size), dev, seed))
     last = result.history[-1] if result.history else {}

@@ -135,6 +135,11 @@ def fit_stage(
             f"regime.{stage}.loss={opts.loss!r}: regime stages train with their own losses; "
             "allowed: cross_entropy (train.loss=regret is for the static planner only)"
         )
+    if opts.comm_drop != 0:
+        raise ValueError(
+            f"regime.{stage}.comm_drop={opts.comm_drop!r}: regime stages train without lost "
+            "messages; allowed: 0 (train.comm_drop is for the static planner only)"
+        )
     train_idx = ctx.split("train", opts.train_scenes)
     val_idx = ctx.split("val", opts.val_scenes)
     bs = int(opts.batch_size)

@@ -56,6 +56,8 @@ class TrainConfig:
     ce_weight: float = 0.2  # loss=regret: weight of the cross-entropy beside the expected regret
     closed_loop_episodes: int = 32  # python -m d2coplan.train's closed-loop line: episodes (0: off)
     closed_loop_steps: int = 20  # its episode length T (static, data.n_robots robots, vs DG)
+    comm_drop: float = 0.0  # static planner: each message of each round lost with this probability
+    # in the training loss (lossy radio, d2coplan.world.comm); validation and scoring keep all
 
     def __post_init__(self) -> None:
         _count("epochs", self.epochs, 0)
@@ -84,3 +86,6 @@ class TrainConfig:
         w = _real("ce_weight", self.ce_weight, 0.0, strict=False)
         if w > 1:
             raise ValueError(f"train.ce_weight={self.ce_weight} is out of range; allowed: [0, 1]")
+        drop = _real("comm_drop", self.comm_drop, 0.0, strict=False)
+        if drop >= 1:  # every message lost: nothing left to train the graph layers on
+            raise ValueError(f"train.comm_drop={self.comm_drop} is out of range; allowed: [0, 1)")

@@ -13,7 +13,7 @@ from .config import TrainConfig
 
 log = logging.getLogger(__name__)
 
-FIXED = ("lr", "weight_decay", "lr_min", "batch_size")
+FIXED = ("lr", "weight_decay", "lr_min", "batch_size", "comm_drop")
 """Schedule fields a resumed run must keep (``epochs`` may grow: the schedule is stretched)."""
 
 

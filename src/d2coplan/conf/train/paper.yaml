@@ -18,3 +18,4 @@ loss: cross_entropy  # the paper: cross-entropy against the Expert's actions (| 
 ce_weight: 0.2  # loss=regret only: weight of the cross-entropy beside the expected regret
 closed_loop_episodes: 32  # closed-loop line after training: seeded static episodes, D2CoPlan vs DG in % of the per-step Expert (0 = off)
 closed_loop_steps: 20  # its episode length T (data.n_robots robots, seed 777)
+comm_drop: 0.0  # the paper: every message arrives (> 0: each message of each round lost with this probability in the training loss, [0, 1))

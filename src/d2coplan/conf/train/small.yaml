@@ -18,3 +18,4 @@ loss: regret  # expected regret under the Expert's per-action gains (+ ce_weight
 ce_weight: 0.2  # weight of the cross-entropy beside the expected regret (loss=regret)
 closed_loop_episodes: 32  # closed-loop line after training: seeded static episodes, D2CoPlan vs DG in % of the per-step Expert (0 = off)
 closed_loop_steps: 20  # its episode length T (data.n_robots robots, seed 777)
+comm_drop: 0.0  # train under a lossy radio: each message of each graph round lost with this probability in the training loss, [0, 1) (validation and scoring keep every message)
