@@ -53,6 +53,7 @@ from ..world import (
 )
 from ..world.motion import reflect, sample_velocities, target_counts, target_positions
 from ..world.windows import plus_mask, window_half, window_size
+from .comm import SENT_KEY, DelayLine
 from .observations import (  # noqa: F401  (re-exported: the env's public names)
     GRAPHS,
     NEXT_TARGETS_KEY,
@@ -85,6 +86,8 @@ class CoverageEnv(EnvBase):
       left out, big teams; policies build the sparse graph from the positions).
     * ``("agents", "heard")`` bool ``[B, N, R, N]``, only with ``comm`` (lost messages,
       :mod:`d2coplan.world.comm`): robot i received robot j's message of round r.
+    * ``("agents", "sent")``, only with ``comm.delay = d > 0``: the ``("agents", ...)`` entries of
+      step ``t - d`` (step 0 before ``d`` steps exist), what the robots' messages come from.
     * ``("agents", "action")`` long ``[B, N]`` in ``[0, 4]`` (``Categorical(5)``).
     * ``("agents", "reward")`` float ``[B, N, 1]``: team coverage (shared) or each robot's marginal
       gain in robot-index order (``reward="marginal"``; they sum to the team coverage).
@@ -141,6 +144,8 @@ class CoverageEnv(EnvBase):
         self.max_steps, self.reward_kind, self.covered_once = max_steps, reward, covered_once
         self.obs, self.graph = obs, graph
         self.channel = None if comm is None else Channel(comm, device)  # lost messages
+        delay = 0 if comm is None else comm.delay  # late messages: the last d observations
+        self.delay_line = DelayLine(delay) if delay else None
         self.n_agents = n_robots
         self.group_map = {"agents": [f"agent_{i}" for i in range(n_robots)]}
         self.half, self.window = window_half(world), window_size(world)
@@ -240,8 +245,9 @@ class CoverageEnv(EnvBase):
             return s["covered"] & s["targets"]
         return self._counts(self._positions_at(s, s["tau"]), s["valid"] & s["covered"])
 
-    def _observe(self) -> TensorDict:
-        """The observation of the current state (see the class docstring)."""
+    def _observe(self, fresh: torch.Tensor | None = None) -> TensorDict:
+        """The observation of the current state (see the class docstring); ``fresh`` bool ``[B]``:
+        the envs that just reset (None: all), for the delay line."""
         s, w = self._state, self.world
         robots = s["robots"]
         agents: dict[str, torch.Tensor] = {"position": robots.float()}
@@ -258,7 +264,7 @@ class CoverageEnv(EnvBase):
         if self.covered_once:
             priv["uncovered_targets"] = self._scoring_targets()[1]
         b, n = self.num_envs, self.n_robots
-        return TensorDict(
+        td = TensorDict(
             {
                 "agents": TensorDict(agents, batch_size=[b, n]),
                 PRIVILEGED: TensorDict(priv, batch_size=[b]),
@@ -267,6 +273,9 @@ class CoverageEnv(EnvBase):
             batch_size=[b],
             device=self.device,
         )
+        if self.delay_line is not None:  # what each robot's messages are computed from
+            td[SENT_KEY] = self.delay_line(td["agents"], fresh)
+        return td
 
     def _done(self, td: TensorDict) -> TensorDict:
         truncated = (self._state["time"] >= self.max_steps)[:, None]
@@ -288,7 +297,7 @@ class CoverageEnv(EnvBase):
             fresh = self._sample(idx.numel())
             for k, v in fresh.items():
                 self._state[k][idx] = v
-        return self._done(self._observe())
+        return self._done(self._observe(mask))
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Move targets, score the footprints of ``("agents", "action")`` on them, move robots."""
@@ -320,7 +329,7 @@ class CoverageEnv(EnvBase):
             s["tau"] = s["tau"] + 1
             s["occ_hist"] = torch.cat([s["occ_hist"][:, 1:], targets[:, None]], dim=1)
             s["pos_hist"] = torch.cat([s["pos_hist"][:, :, 1:], s["robots"][:, :, None]], dim=2)
-        td = self._observe()
+        td = self._observe(torch.zeros(self.num_envs, dtype=torch.bool, device=self.device))
         td["agents", "reward"] = reward[..., None]
         return self._done(td)
 

@@ -184,6 +184,9 @@ def make_specs(env: Any) -> None:
             agents["local_map_history"] = Bounded(0.0, top, shape=(b, n, h, g, g), **fmap)
         if cov:
             agents["covered_map"] = Bounded(0.0, top, shape=(b, n, g, g), **fmap)
+    if getattr(env, "delay_line", None) is not None:  # the entries of t - d (comm.delay)
+        sent = {k: v.clone() for k, v in agents.items() if k != "heard"}
+        agents["sent"] = Composite(sent, shape=(b, n), device=dev)
     priv = {"targets": targets_spec((b, g, g))}
     if moving:
         priv["next_targets"] = targets_spec((b, g, g))

@@ -13,7 +13,7 @@ from __future__ import annotations
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from ..nn.lossy import message_rounds
@@ -23,8 +23,9 @@ from ..world import N_ACTIONS, Scenes, WorldConfig, check_actions, count_dtype, 
 from ..world.graph import sparse_shift_operator
 from ..world.scenes import COUNT_DTYPES
 from ..world.windows import windows_union
-from .comm import heard_of, round_masks
+from .comm import SENT_KEY, delayed_graph, heard_of, round_masks
 from .coverage import OBSERVATIONS, TARGETS_KEY, split_observation
+from .late import late_dg
 from .observations import check_layout
 
 POSITION_KEY = ("agents", "position")
@@ -214,6 +215,8 @@ class DecentralizedPolicy(_AgentsView):
         """Write the planner's actions, long ``[..., N]``, into ``tensordict``."""
         robots = tensordict[POSITION_KEY]
         lead, n = robots.shape[:-2], robots.shape[-2]
+        if tensordict.get(SENT_KEY, None) is not None:  # late messages (comm.delay)
+            return late_dg(self, tensordict)
         known = self.known_targets(tensordict)
         scenes = Scenes(
             targets=known,
@@ -309,6 +312,38 @@ class D2CoPlanPolicy(_AgentsView):
         dev = next(self.model.parameters()).device
         robots = tensordict[POSITION_KEY]
         lead, n = robots.shape[:-2], robots.shape[-2]
+        node, pos, edge_index, edge_weight = self._graph(tensordict, dev)
+        m = node.shape[0] // n
+        heard = heard_of(tensordict)  # lost messages: each round aggregates what arrived
+        rounds = message_rounds(self.model)
+        masks = None if heard is None else round_masks(heard, edge_index, rounds)
+        if masks is not None and all(bool(k.all()) for k in masks):
+            masks = None  # every message arrived: today's computation, bit for bit
+        sent = tensordict.get(SENT_KEY, None)
+        if sent is not None:  # late messages: robot j's sent entries are of step t - d
+            then = self._graph(TensorDict({"agents": sent}, batch_size=sent.batch_size[:-1]), dev)
+            now = (node, pos, edge_index, edge_weight)
+            node, pos, edge_index, edge_weight, masks = delayed_graph(now, then, masks, rounds)
+        fields = {
+            ("x" if self.obs == "map" else "local_window"): node,
+            "pos": pos,
+            "edge_index": edge_index,
+            "edge_weight": edge_weight,
+        }
+        if sent is None:  # one graph per scene (late messages: 2 N nodes, receivers first)
+            fields["batch"] = torch.arange(m, device=dev).repeat_interleave(n)
+            fields["ptr"] = torch.arange(0, (m + 1) * n, n, device=dev)
+        batch = Batch(**fields)
+        batch._num_graphs = m
+        logits = self.model(batch, masks)[: m * n].view(*lead, n, -1).to(robots.device)
+        tensordict.set(LOGITS_KEY, logits)
+        tensordict.set(ACTION_KEY, logits.argmax(-1))
+        return tensordict
+
+    def _graph(self, tensordict: TensorDictBase, dev: torch.device) -> tuple[torch.Tensor, ...]:
+        """Nodes ``[M N, C, W, W]``, cells ``[M N, 2]``, ``edge_index [2, E]``, ``edge_weight [E]``."""
+        robots = tensordict[POSITION_KEY]
+        n = robots.shape[-2]
         _, view = _flatten_lead(self.view(tensordict), 4)  # [M, N, C, W, W] (or G, G)
         m = view.shape[0]
         if self.graph == "dense":
@@ -318,26 +353,7 @@ class D2CoPlanPolicy(_AgentsView):
             cells = robots.reshape(m, n, 2).round().long().to(dev)
             edge_index, edge_weight = sparse_shift_operator(self.world, cells)
         node = view.reshape(m * n, *view.shape[2:]).to(dev).float()
-        fields = {
-            ("x" if self.obs == "map" else "local_window"): node,
-            "pos": robots.reshape(m * n, 2).to(dev).float(),
-            "edge_index": edge_index,
-            "edge_weight": edge_weight,
-            "batch": torch.arange(m, device=dev).repeat_interleave(n),
-            "ptr": torch.arange(0, (m + 1) * n, n, device=dev),
-        }
-        batch = Batch(**fields)
-        batch._num_graphs = m
-        heard = heard_of(tensordict)  # lost messages: each round aggregates what arrived
-        masks = (
-            None if heard is None else round_masks(heard, edge_index, message_rounds(self.model))
-        )
-        if masks is not None and all(bool(k.all()) for k in masks):
-            masks = None  # every message arrived: today's computation, bit for bit
-        logits = self.model(batch, masks).view(*lead, n, -1).to(robots.device)
-        tensordict.set(LOGITS_KEY, logits)
-        tensordict.set(ACTION_KEY, logits.argmax(-1))
-        return tensordict
+        return node, robots.reshape(m * n, 2).to(dev).float(), edge_index, edge_weight
 
     def __repr__(self) -> str:
         return f"D2CoPlanPolicy(obs={self.obs!r}, history={self.history}, graph={self.graph!r})"

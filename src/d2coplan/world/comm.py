@@ -12,6 +12,10 @@ The draws come from the channel's own generator (the env's scene stream is untou
 uniform ``u [B, N, R, N]`` per decision, and ``heard = adjacency & (u >= drop)``: channels of the
 same seed at different ``drop`` see the same ``u`` (common random numbers, so a higher ``drop``
 loses a superset of the messages), and ``drop = 0`` keeps every message.
+
+``delay = d`` (closed loop only): a neighbour's message is ``d`` steps old, computed from its cell
+and window of step ``t - d`` (:class:`~d2coplan.envs.CoverageEnv` keeps the last ``d + 1``
+observations; before ``d`` steps exist the oldest available one, step 0 of the episode, is sent).
 """
 
 from __future__ import annotations
@@ -24,11 +28,12 @@ import torch
 @dataclass(frozen=True)
 class CommConfig:
     """``drop`` in [0, 1] (per message and round), ``rounds`` >= 1 message rounds per decision,
-    ``seed`` >= 0 of the channel's generator."""
+    ``seed`` >= 0 of the channel's generator, ``delay`` >= 0 steps of message age (closed loop)."""
 
     drop: float = 0.0
     rounds: int = 1
     seed: int = 0
+    delay: int = 0
 
     def __post_init__(self) -> None:
         if isinstance(self.drop, bool) or not 0.0 <= float(self.drop) <= 1.0:
@@ -37,6 +42,8 @@ class CommConfig:
             raise ValueError(f"comm.rounds={self.rounds!r} is out of range; allowed: an int >= 1")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"comm.seed={self.seed!r} is out of range; allowed: an int >= 0")
+        if isinstance(self.delay, bool) or not isinstance(self.delay, int) or self.delay < 0:
+            raise ValueError(f"comm.delay={self.delay!r} is out of range; allowed: an int >= 0")
 
 
 def drop_messages(adj: torch.Tensor, drop: float, u: torch.Tensor) -> torch.Tensor:
@@ -70,4 +77,4 @@ class Channel:
 
     def __repr__(self) -> str:
         c = self.config
-        return f"Channel(drop={c.drop}, rounds={c.rounds}, seed={c.seed})"
+        return f"Channel(drop={c.drop}, rounds={c.rounds}, seed={c.seed}, delay={c.delay})"
