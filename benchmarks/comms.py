@@ -2,6 +2,7 @@
 
     python benchmarks/comms.py [--drops 0,0.1,0.2,0.3,0.5] [--scenes 1600] [--episodes 64]
         [--steps 20] [--robots 20] [--seed 777] [--checkpoint pretrained] [--json PATH]
+        [--delays 1,2]
 
 Every message of every round is lost independently with probability p (``d2coplan.world.comm``):
 D2CoPlan aggregates what arrived in each of its rounds, DG runs its greedy over the neighbours it
@@ -12,7 +13,9 @@ heard from. ``alone`` is p = 1 (every robot plans by itself). The drops use comm
   same scene (mean of per-scene ratios), paired bootstrap 95 % intervals over the scenes;
 * closed loop: ``--episodes`` seeded episodes of ``--steps`` steps (``covered_once``: a target
   counts once per episode), episode coverage in points of the Expert's, paired intervals over the
-  episodes (:func:`d2coplan.evaluation.closed_loop.compare`).
+  episodes (:func:`d2coplan.evaluation.closed_loop.compare`);
+* late messages (``--delays``, closed loop at drop 0): every neighbour's message ``d`` steps old
+  (``CommConfig(delay=d)``), against delay 0.
 
 The planner is the shipped default (``planner.checkpoint=pretrained``) unless ``--checkpoint``.
 """
@@ -64,12 +67,13 @@ def one_step(model, world: WorldConfig, drops: list[float], scenes: int, robots:
     return out
 
 
-def closed_loop(model, world, drops, episodes, steps, robots, seed, covered_once=False):
-    """Per-step team coverage ``{(planner, p): [E, T]}`` and the Expert's, same seeded episodes."""
+def closed_loop(model, world, drops, episodes, steps, robots, seed, covered_once=False, delays=()):
+    """Per-step team coverage ``{(planner, p): [E, T]}`` (``(planner, "delay", d)`` for
+    ``delays``) and the Expert's, same seeded episodes."""
     rounds = message_rounds(model)
 
-    def run(policy, p):
-        comm = None if p is None else CommConfig(p, rounds=rounds, seed=seed)
+    def run(policy, p, delay=0):
+        comm = None if p is None else CommConfig(p, rounds=rounds, seed=seed, delay=delay)
         env = CoverageEnv(
             num_envs=episodes,
             n_robots=robots,
@@ -88,6 +92,11 @@ def closed_loop(model, world, drops, episodes, steps, robots, seed, covered_once
         out[("d2coplan", p)] = run(D2CoPlanPolicy(model, world, covered_once=covered_once), p)
         dg = DecentralizedPolicy(DecentralizedGreedy(world), world, covered_once=covered_once)
         out[("dg", p)] = run(dg, p)
+    for d in delays:
+        pol = D2CoPlanPolicy(model, world, covered_once=covered_once)
+        out[("d2coplan", "delay", d)] = run(pol, 0.0, d)
+        dg = DecentralizedPolicy(DecentralizedGreedy(world), world, covered_once=covered_once)
+        out[("dg", "delay", d)] = run(dg, 0.0, d)
     return out
 
 
@@ -109,9 +118,13 @@ def main() -> None:
         action="store_true",
         help="closed loop with covered_once (saturates: every planner near 100 % of the Expert)",
     )
+    ap.add_argument("--delays", default="", help="closed loop: message ages in steps, e.g. 1,2")
     ap.add_argument("--json", default=None, help="also write the numbers here")
     args = ap.parse_args()
     drops = [float(x) for x in args.drops.split(",")]
+    delays = [int(x) for x in args.delays.split(",") if x.strip()]
+    if any(d < 1 for d in delays):
+        raise SystemExit(f"--delays={args.delays}: every value an int >= 1 (delay 0 is drop 0)")
     if any(not 0.0 <= p < 1.0 for p in drops) or drops[0] != 0.0:
         raise SystemExit(f"--drops={args.drops}: start with 0, every value in [0, 1)")
     torch.set_num_threads(1)
@@ -141,7 +154,9 @@ def main() -> None:
         }
 
     cov = bool(args.covered_once)
-    loop = closed_loop(model, world, drops, args.episodes, args.steps, args.robots, args.seed, cov)
+    loop = closed_loop(
+        model, world, drops, args.episodes, args.steps, args.robots, args.seed, cov, delays
+    )
     print(
         f"\n## closed loop: {args.episodes} episodes x {args.steps} steps, "
         f"{'covered_once' if cov else 'static, no covered_once'}, "
@@ -165,6 +180,32 @@ def main() -> None:
             f" | {format_interval(c['diff']['d2c0'], 2)} | {format_interval(c_dg['diff']['dg0'], 2)} |"
         )
         res["closed_loop"][label(p)] = {
+            "d2coplan": r["d2c"],
+            "dg": r["dg"],
+            "diff": c["diff"]["dg"],
+            "loss_d2coplan": c["diff"]["d2c0"],
+            "loss_dg": c_dg["diff"]["dg0"],
+        }
+    if delays:
+        print("\n## closed loop, late messages (drop 0): points of Expert (paired 95 % CI)")
+        print("| delay | D2CoPlan | DG | D2CoPlan - DG | D2CoPlan vs delay 0 | DG vs delay 0 |")
+        print("|---|---|---|---|---|---|")
+        res["delay"] = {}
+    for d in delays:
+        per = {
+            "expert": loop[("expert", None)],
+            "d2c": loop[("d2coplan", "delay", d)],
+            "dg": loop[("dg", "delay", d)],
+            "d2c0": loop[("d2coplan", 0.0)],
+            "dg0": loop[("dg", 0.0)],
+        }
+        c, c_dg = compare(per, "d2c", ["dg", "d2c0"]), compare(per, "dg", ["dg0"])
+        r = c["ratio"]
+        print(
+            f"| {d} | {r['d2c']:.2f} | {r['dg']:.2f} | {format_interval(c['diff']['dg'], 2)}"
+            f" | {format_interval(c['diff']['d2c0'], 2)} | {format_interval(c_dg['diff']['dg0'], 2)} |"
+        )
+        res["delay"][str(d)] = {
             "d2coplan": r["d2c"],
             "dg": r["dg"],
             "diff": c["diff"]["dg"],

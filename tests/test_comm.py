@@ -331,7 +331,7 @@ def test_comms_benchmark_runs(tmp_path: Path) -> None:
     """benchmarks/comms.py runs end to end (tiny settings) on the shipped planner."""
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "comms.py"
     out = tmp_path / "comms.json"
-    args = ["--scenes", "6", "--episodes", "2", "--steps", "2", "--drops", "0,0.5"]
+    args = ["--scenes", "6", "--episodes", "2", "--steps", "3", "--drops", "0,0.5", "--delays", "1"]
     run = subprocess.run(
         [sys.executable, str(script), *args, "--json", str(out)],
         capture_output=True,
@@ -346,3 +346,4 @@ def test_comms_benchmark_runs(tmp_path: Path) -> None:
         assert zero["loss_d2coplan"]["mean"] == 0.0 and zero["loss_dg"]["mean"] == 0.0
         assert zero["diff"]["mean"] == pytest.approx(zero["d2coplan"] - zero["dg"], abs=1e-6)
     assert "| alone |" in run.stdout
+    assert set(res["delay"]) == {"1"} and "late messages" in run.stdout
