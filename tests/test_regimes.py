@@ -26,6 +26,7 @@ from d2coplan.regimes import (
     run_context,
     truth_action_loss,
 )
+from d2coplan.regimes.histories import generate_closed_loop
 from d2coplan.training import TrainConfig
 from d2coplan.world import WorldConfig
 
@@ -36,6 +37,12 @@ N_ROBOTS = 4
 @pytest.fixture(scope="module")
 def data():
     return generate_moving(CFG, 10, N_ROBOTS, seed=0, chunk=10, progress=False)
+
+
+@pytest.fixture(scope="module")
+def closed_loop_data():
+    """regime.data.source=closed_loop at a tiny scale: 10 states of Expert-driven episodes."""
+    return generate_closed_loop(CFG, 10, N_ROBOTS, seed=0, chunk=10, steps=5, progress=False)
 
 
 def _planner() -> D2CoPlan:
@@ -130,10 +137,17 @@ def test_separate_planner_ignores_a_nan_dmp(data, tmp_path: Path, monkeypatch) -
     assert all(torch.isfinite(v).all() for v in after.values())
 
 
+@pytest.mark.parametrize("source", ["static", "closed_loop"])
 @pytest.mark.parametrize("name", sorted(REGIMES))
-def test_regime_changes_only_its_learnable_set(data, tmp_path: Path, name: str) -> None:
+def test_regime_changes_only_its_learnable_set(
+    data, closed_loop_data, tmp_path: Path, name: str, source: str
+) -> None:
     """Given a pre-trained planner, a regime that reuses it leaves it bit for bit; every DMP tensor
-    learns; a regime that trains its own planner returns a different one."""
+    learns; a regime that trains its own planner returns a different one (static episodes and
+    closed-loop histories alike)."""
+    data = closed_loop_data if source == "closed_loop" else data
+    if source == "closed_loop":  # the robots moved during the histories the DMP trains on
+        assert (data.past[:, :, 0] != data.past[:, :, -1]).any()
     torch.manual_seed(3)
     given = _planner()
     before = _state(given)

@@ -25,6 +25,7 @@ PURPOSES: dict[str, int] = {
     "closed_loop": 5,
     "fresh_data": 6,
     "dagger": 7,
+    "closed_loop_data": 8,  # regime.data.source=closed_loop (regimes.histories)
 }
 """Stream ids (at most 16: each owns ``2**28`` consecutive low-32-bit seeds)."""
 

@@ -23,6 +23,7 @@ from ..batch import graph_batch
 from ..planners import Expert
 from ..world import WorldConfig, count_dtype, local_map_masks
 from ..world.motion import Episodes, sample_episodes
+from ..world.windows import history_windows, windows_to_maps
 from .cache import check_sizes, digest_key, generate_chunks, load_or_build
 from .dataset import LabelledSplits
 
@@ -54,19 +55,43 @@ class MovingDataset(LabelledSplits):
         return episodes_to_batch(self.config, self.episodes(index), self.actions(index))
 
 
+@dataclass
+class ClosedLoopDataset(MovingDataset):
+    """States of closed-loop episodes (robots moving during the history): as
+    :class:`MovingDataset`, with ``robots`` the cells at ``t`` and ``past`` int16 ``[S, N, H, 2]``
+    the cells of steps ``t - H + 1 .. t`` (``counts[:, :H]`` the global maps of those steps,
+    ``counts[:, H]`` the targets at ``t + 1``); built by :mod:`d2coplan.regimes.histories`."""
+
+    past: torch.Tensor = dataclasses.field(default_factory=lambda: torch.zeros(0, 0, 0, 2))
+
+    def batch(self, index: torch.Tensor) -> Batch:
+        """PyG batch of states ``index`` (histories as the env's ``window_history``)."""
+        ep, past = self.episodes(index), self.past[index].long()
+        return episodes_to_batch(self.config, ep, self.actions(index), past)
+
+
 def episodes_to_batch(
-    config: WorldConfig, episodes: Episodes, labels: torch.Tensor | None = None
+    config: WorldConfig,
+    episodes: Episodes,
+    labels: torch.Tensor | None = None,
+    past: torch.Tensor | None = None,
 ) -> Batch:
     """PyG batch of B episodes, n = B * N nodes.
 
-    Fields: ``x`` float ``[n, H, G, G]`` (observation history, target counts), ``target_map`` float
+    Fields: ``x`` float ``[n, H, G, G]`` (observation history, target counts: the window of each
+    robot's current cell on every step, or, with past cells ``past`` long ``[B, N, H, 2]``, the
+    env's ``window_history`` of a moving robot placed on the grid), ``target_map`` float
     ``[n, 1, G, G]`` (next-step local map as occupancy 0/1: the DMP's training target),
     ``truth_map`` float ``[n, 1, G, G]`` (next-step local map as counts: the planner's ground-truth
     input), ``window`` bool ``[n, 1, G, G]`` (each robot's plus window), ``y [n]`` (Expert labels,
     when given) and the graph fields of :func:`graph_batch`.
     """
     window = local_map_masks(config, episodes.robots)[:, :, None]  # [B, N, 1, G, G]
-    history = (window * episodes.counts[:, None, :-1]).float()
+    if past is None:  # robots static during the history (sample_episodes)
+        history = (window * episodes.counts[:, None, :-1]).float()
+    else:  # moving robots: the env's window_history, placed on the grid
+        wins = history_windows(config, episodes.counts[:, :-1], episodes.robots, past)
+        history = windows_to_maps(config, wins, episodes.robots).float()
     batch = graph_batch(config, episodes.robots, history, labels)
     n = batch.x.shape[0]
     g = config.grid

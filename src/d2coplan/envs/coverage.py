@@ -52,7 +52,7 @@ from ..world import (
     union_mask,
 )
 from ..world.motion import reflect, sample_velocities, target_counts, target_positions
-from ..world.windows import plus_mask, window_half, window_size
+from ..world.windows import window_half, window_size
 from .observations import (  # noqa: F401  (re-exported: the env's public names)
     GRAPHS,
     NEXT_TARGETS_KEY,
@@ -146,12 +146,6 @@ class CoverageEnv(EnvBase):
         self.half, self.window = window_half(world), window_size(world)
         #: dtype of moving-target maps (targets per cell); static maps are bool
         self.count_dtype = count_dtype(world) if world.moving else torch.bool
-        w = self.window
-        # the plus mask in the middle of a 3W x 3W canvas: cropping it around W + h + d gives the
-        # plus of a cell displaced by -d, in the current frame (history windows)
-        canvas = torch.zeros(3 * w, 3 * w, dtype=torch.bool, device=self.device)
-        canvas[w : 2 * w, w : 2 * w] = plus_mask(world, self.device)
-        self._plus_canvas = canvas
         self._generator = torch.Generator(device=self.device)
         self._state: dict[str, torch.Tensor] | None = None
         self._make_specs()
@@ -333,6 +327,13 @@ class CoverageEnv(EnvBase):
         return Scenes(
             targets=s["targets"].clone(), robots=s["robots"].clone(), batch_size=[self.num_envs]
         )
+
+    def history_state(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Moving targets: the global maps of steps ``t - H + 1 .. t`` (counts ``[B, H, G, G]``) and
+        the robots' cells then (long ``[B, N, H, 2]``), of which ``window_history`` is made."""
+        if self._state is None or not self.world.moving:
+            raise RuntimeError("CoverageEnv.history_state() needs reset() on a moving world")
+        return self._state["occ_hist"].clone(), self._state["pos_hist"].clone()
 
     def __repr__(self) -> str:
         return (

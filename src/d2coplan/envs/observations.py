@@ -45,7 +45,7 @@ from tensordict import TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 
 from ..world import N_ACTIONS, WorldConfig, count_dtype, local_map_masks, max_targets_per_cell
-from ..world.windows import crop_windows, local_windows, window_size
+from ..world.windows import history_windows, local_windows, window_size
 
 REWARDS = ("team", "marginal")
 OBSERVATIONS = ("window", "flat", "map")
@@ -227,15 +227,11 @@ def make_specs(env: Any) -> None:
 def window_history(env: Any, occ_hist: torch.Tensor | None = None) -> torch.Tensor:
     """Each robot's last ``H`` observations in the frame of its current cell: target counts
     ``[B, N, H, W, W]`` (channel ``k``: targets of step ``t - H + 1 + k`` inside that step's
-    window) of the env's maps ``[B, H, G, G]``, or of ``occ_hist`` (same shape) when given."""
+    window) of the env's maps ``[B, H, G, G]``, or of ``occ_hist`` (same shape) when given
+    (:func:`~d2coplan.world.windows.history_windows`, which the regimes' closed-loop data use)."""
     s = env._state
-    b, n, h = env.num_envs, env.n_robots, env.world.history
-    w, half = env.window, env.half
     occ = s["occ_hist"] if occ_hist is None else occ_hist
-    crops = crop_windows(occ, s["robots"], half)  # [B, N, H, W, W]
-    d = (s["robots"][:, :, None] - s["pos_hist"]).clamp(-w, w)  # p_t - p_k, [B, N, H, 2]
-    masks = crop_windows(env._plus_canvas[None], (d + w + half).reshape(1, -1, 2), half)
-    return crops * masks.view(b, n, h, w, w)
+    return history_windows(env.world, occ, s["robots"], s["pos_hist"])
 
 
 def covered_history(env: Any) -> torch.Tensor:

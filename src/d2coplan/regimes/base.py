@@ -23,10 +23,17 @@ from ..data.moving import MovingDataset
 from ..nn.dmp import DMP
 from ..training import TrainConfig, fit
 from ..world import WorldConfig
+from .histories import check_policy
 
 PRETRAIN_SOURCES = ("static", "episodes")
 """``regime.pretrain_source``: the static planner of the run's config, or the regime's own
 pre-training on its episodes."""
+
+
+DATA_SOURCES = ("static", "closed_loop")
+"""``regime.data.source``: episodes of robots standing still during the history
+(:func:`~d2coplan.data.moving.generate_moving`) or states of closed-loop env episodes
+(:mod:`d2coplan.regimes.histories`)."""
 
 
 @dataclass
@@ -38,6 +45,19 @@ class MovingDataConfig:
     seed: int = 0  # dataset seed
     chunk: int = 500  # episodes labelled at a time (part of the cache key)
     cache_dir: str | None = None  # cache folder (None: in memory only)
+    source: str = (
+        "static"  # static: robots stand still during the history | closed_loop: env episodes
+    )
+    steps: int = 20  # closed_loop: steps per rolled episode (one state per step)
+    policy: str = "expert"  # closed_loop: who drives the robots (expert | dg)
+
+    def __post_init__(self) -> None:
+        if self.source not in DATA_SOURCES:
+            raise ValueError(
+                f"regime.data.source={self.source!r} is unknown; allowed: {list(DATA_SOURCES)}"
+            )
+        if self.source == "closed_loop":
+            check_policy(self.policy, self.steps)
 
 
 @dataclass

@@ -28,6 +28,7 @@ from ..paths import (
 from ..training import TrainConfig
 from ..world import WorldConfig
 from .base import RegimeConfig, RegimeContext, Trained
+from .histories import load_or_generate_closed_loop
 from .registry import REGIMES
 from .scoring import score
 
@@ -50,6 +51,18 @@ def make_context(
     train = train or TrainConfig(progress=False)
     d = regime.data
     t0 = time.perf_counter()
+    if data is None and d.source == "closed_loop":
+        data, _, _ = load_or_generate_closed_loop(
+            world,
+            d.n_scenes,
+            d.n_robots,
+            d.seed,
+            cache_dir=resolve_path(d.cache_dir),
+            chunk=d.chunk,
+            steps=d.steps,
+            policy=d.policy,
+            progress=bool(train.progress),
+        )
     if data is None:
         data, _, _ = load_or_generate_moving(
             world,
@@ -132,6 +145,7 @@ def run_context(ctx: RegimeContext) -> tuple[dict[str, Any], Trained, dict[str, 
         "shared_velocity": ctx.world.shared_velocity,
         "max_speed": ctx.world.max_speed,
         "history": ctx.world.history,
+        "data_source": ctx.options.data.source,
         "threads": torch.get_num_threads(),
         "device": str(ctx.device),
     }

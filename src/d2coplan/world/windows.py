@@ -121,3 +121,24 @@ def windows_union(config: WorldConfig, windows: torch.Tensor, robots: torch.Tens
     canvas = win.new_zeros(b, c, gp * gp).scatter_reduce_(2, idx, win, "amax")
     full = canvas.view(b, c, gp, gp)[:, :, h : h + g, h : h + g].reshape(b, *lead, g, g)
     return full.bool() if is_bool else full
+
+
+def history_windows(
+    config: WorldConfig, maps: torch.Tensor, robots: torch.Tensor, past: torch.Tensor
+) -> torch.Tensor:
+    """Each robot's last ``H`` observations in the frame of its current cell: ``[B, N, H, W, W]``
+    (dtype of ``maps``) from maps ``[B, H, G, G]`` of steps ``t - H + 1 .. t``, current cells long
+    ``[B, N, 2]`` and past cells long ``[B, N, H, 2]`` (channel ``k``: the targets of step
+    ``t - H + 1 + k`` inside the plus window of that step's cell, cropped around today's cell;
+    what the env observes as ``("agents", "window_history")``)."""
+    b, n, h = past.shape[:3]
+    half = window_half(config)
+    w = 2 * half + 1
+    crops = crop_windows(maps, robots, half)  # [B, N, H, W, W]
+    # the plus mask in the middle of a 3W x 3W canvas: cropping it around W + h + d gives the
+    # plus of a cell displaced by -d, in the current frame
+    canvas = torch.zeros(3 * w, 3 * w, dtype=torch.bool, device=robots.device)
+    canvas[w : 2 * w, w : 2 * w] = plus_mask(config, robots.device)
+    d = (robots[:, :, None] - past).clamp(-w, w)  # p_t - p_k, [B, N, H, 2]
+    masks = crop_windows(canvas[None], (d + w + half).reshape(1, -1, 2), half)
+    return crops * masks.view(b, n, h, w, w)

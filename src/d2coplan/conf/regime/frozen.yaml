@@ -13,6 +13,9 @@ data:  # moving-target episodes, Expert-labelled on the next-step truth (cached)
   seed: 0  # dataset seed (independent of the model seed)
   chunk: 500  # episodes labelled per chunk (part of the cache key)
   cache_dir: ${data.cache_dir}  # cache folder, shared with the static datasets
+  source: static  # static: robots stand still during the history | closed_loop: states of env episodes, histories as the env's window_history
+  steps: 20  # closed_loop: steps per rolled episode (one state per step, episode-major)
+  policy: expert  # closed_loop: who drives the robots (expert: the Expert labels on the next-step truth | dg)
 pretrain_source: static  # without planner.checkpoint: static = the planner python -m d2coplan.train trains with this run's planner/data/train (cached, reused) | episodes = pretrain below
 pretrain:  # planner on the episodes' ground-truth next-step maps (pretrain_source: episodes only)
   epochs: 8  # passes over the training episodes; the best-validation weights are kept
