@@ -12,7 +12,7 @@ data:  # moving-target episodes, Expert-labelled on the next-step truth (cached)
   chunk: 500  # episodes labelled per chunk (part of the cache key)
   cache_dir: ${data.cache_dir}  # cache folder, shared with the static datasets
   source: static  # static: robots stand still during the history | closed_loop: states of env episodes, histories as the env's window_history
-  steps: 20  # closed_loop: steps per rolled episode (one state per step, episode-major)
+  steps: 20  # closed_loop: steps per rolled episode (one state per step, episode-major; n_scenes and the stages' train_scenes/val_scenes then count states: 48 = 2.4 episodes, so raise them)
   policy: expert  # closed_loop: who drives the robots (expert: the Expert labels on the next-step truth | dg)
 action_train:  # DMP and planner together on the action cross-entropy vs Expert labels
   epochs: 6  # passes over the training episodes; the best-validation weights are kept

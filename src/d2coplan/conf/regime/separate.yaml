@@ -13,7 +13,7 @@ data:  # moving-target episodes, Expert-labelled on the next-step truth (cached)
   chunk: 500  # episodes labelled per chunk (part of the cache key)
   cache_dir: ${data.cache_dir}  # cache folder, shared with the static datasets
   source: static  # static: robots stand still during the history | closed_loop: states of env episodes, histories as the env's window_history
-  steps: 20  # closed_loop: steps per rolled episode (one state per step, episode-major)
+  steps: 20  # closed_loop: steps per rolled episode (one state per step, episode-major; n_scenes and the stages' train_scenes/val_scenes then count states: 48 = 2.4 episodes, so raise them)
   policy: expert  # closed_loop: who drives the robots (expert: the Expert labels on the next-step truth | dg)
 pretrain_source: static  # without planner.checkpoint: static = the planner python -m d2coplan.train trains with this run's planner/data/train (cached, reused) | episodes = pretrain below
 pretrain:  # planner on the episodes' ground-truth next-step maps (pretrain_source: episodes only)
