@@ -24,7 +24,7 @@ import torch
 from ..data.cache import check_sizes, digest_key, generate_chunks, load_or_build
 from ..data.moving import ClosedLoopDataset, moving_config
 from ..envs import NEXT_TARGETS_KEY, CoverageEnv, DecentralizedPolicy
-from ..planners import Expert, make_planner
+from ..planners import make_planner
 from ..world import Scenes, WorldConfig, count_dtype
 
 ROLLOUT_POLICIES = ("expert", "dg")
@@ -54,7 +54,7 @@ def rollout_states(
     config = moving_config(config)
     check_policy(policy, steps)
     env = CoverageEnv(n_episodes, n_robots, config, max_steps=steps, seed=seed, graph="none")
-    expert = Expert(config)
+    expert = make_planner("expert", config)
     dg = DecentralizedPolicy(make_planner("dg", config), config) if policy == "dg" else None
     td = env.reset()
     out: dict[str, list[torch.Tensor]] = {k: [] for k in ("counts", "robots", "past", "labels")}
