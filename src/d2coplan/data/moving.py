@@ -59,7 +59,7 @@ class MovingDataset(LabelledSplits):
 class ClosedLoopDataset(MovingDataset):
     """States of closed-loop episodes (robots moving during the history): as
     :class:`MovingDataset`, with ``robots`` the cells at ``t`` and ``past`` int16 ``[S, N, H, 2]``
-    the cells of steps ``t - H + 1 .. t`` (``counts[:, :H]`` the global maps of those steps,
+    the cells of steps ``t - H + 1`` to ``t`` (``counts[:, :H]`` the global maps of those steps,
     ``counts[:, H]`` the targets at ``t + 1``); built by :mod:`d2coplan.regimes.histories`."""
 
     past: torch.Tensor = dataclasses.field(default_factory=lambda: torch.zeros(0, 0, 0, 2))

@@ -338,7 +338,7 @@ class CoverageEnv(EnvBase):
         )
 
     def history_state(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """Moving targets: the global maps of steps ``t - H + 1 .. t`` (counts ``[B, H, G, G]``) and
+        """Moving targets: the global maps of steps ``t - H + 1`` to ``t`` (counts ``[B, H, G, G]``) and
         the robots' cells then (long ``[B, N, H, 2]``), of which ``window_history`` is made."""
         if self._state is None or not self.world.moving:
             raise RuntimeError("CoverageEnv.history_state() needs reset() on a moving world")

@@ -127,7 +127,7 @@ def history_windows(
     config: WorldConfig, maps: torch.Tensor, robots: torch.Tensor, past: torch.Tensor
 ) -> torch.Tensor:
     """Each robot's last ``H`` observations in the frame of its current cell: ``[B, N, H, W, W]``
-    (dtype of ``maps``) from maps ``[B, H, G, G]`` of steps ``t - H + 1 .. t``, current cells long
+    (dtype of ``maps``) from maps ``[B, H, G, G]`` of steps ``t - H + 1`` to ``t``, current cells long
     ``[B, N, 2]`` and past cells long ``[B, N, H, 2]`` (channel ``k``: the targets of step
     ``t - H + 1 + k`` inside the plus window of that step's cell, cropped around today's cell;
     what the env observes as ``("agents", "window_history")``)."""
