@@ -18,26 +18,7 @@ from __future__ import annotations
 import torch
 
 from ..planners import Expert
-from ..world import (
-    N_ACTIONS,
-    Scenes,
-    WorldConfig,
-    chosen_footprints,
-    next_cells,
-    union_mask,
-)
-
-
-def _step(
-    world: WorldConfig, scenes: Scenes, actions: torch.Tensor, covered_once: bool
-) -> tuple[torch.Tensor, Scenes]:
-    """Team coverage long ``[B]`` of ``actions`` ``[B, N]`` and the next state (static timing)."""
-    seen = union_mask(chosen_footprints(world, scenes, actions), world.grid)
-    covered = (seen & scenes.targets).flatten(1).sum(1)
-    targets = scenes.targets & ~seen if covered_once else scenes.targets
-    cells = next_cells(world, scenes.robots)
-    robots = cells.gather(2, actions[..., None, None].expand(-1, -1, 1, 2)).squeeze(2)
-    return covered, Scenes(targets=targets, robots=robots, batch_size=[robots.shape[0]])
+from ..world import N_ACTIONS, Scenes, WorldConfig, static_step
 
 
 @torch.no_grad()
@@ -64,10 +45,10 @@ def action_values(
         robots=states.robots.repeat_interleave(N_ACTIONS, 0),
         batch_size=[s * N_ACTIONS],
     )
-    total, now = _step(world, flat, acts.reshape(s * N_ACTIONS, n), covered_once)
+    total, now = static_step(world, flat, acts.reshape(s * N_ACTIONS, n), covered_once)
     expert = Expert(world, engine="sequential")
     for _ in range(horizon):
-        got, now = _step(world, now, expert(now), covered_once)
+        got, now = static_step(world, now, expert(now), covered_once)
         total = total + got
     return total.view(s, N_ACTIONS).double()
 

@@ -20,7 +20,7 @@ from collections.abc import Callable
 import torch
 
 from ..planners import Expert, LearnedPlanner, make_planner
-from ..world import Scenes, WorldConfig, chosen_footprints, next_cells, sample_scenes, union_mask
+from ..world import Scenes, WorldConfig, sample_scenes, static_step
 from .cost_to_go import with_cost_to_go
 from .dataset import SceneDataset, pack_targets
 
@@ -72,10 +72,8 @@ def rollout_states(
         seen_t.append(targets)
         seen_r.append(robots)
         actions = policy(now).to(robots.device).long()
-        if covered_once:
-            targets = targets & ~union_mask(chosen_footprints(world, now, actions), world.grid)
-        cells = next_cells(world, robots)  # [E, N, A, 2]
-        robots = cells.gather(2, actions[..., None, None].expand(-1, -1, 1, 2)).squeeze(2)
+        _, now = static_step(world, now, actions, covered_once)
+        targets, robots = now.targets, now.robots
     if not seen_t:
         g = world.grid
         empty_t = torch.zeros(0, g, g, dtype=torch.bool)

@@ -47,7 +47,7 @@ from ..world import (
     chosen_footprints,
     count_dtype,
     graph_shift,
-    next_cells,
+    moved_robots,
     sample_scenes,
     union_mask,
 )
@@ -315,8 +315,7 @@ class CoverageEnv(EnvBase):
             else:
                 s["covered"] |= seen & targets
         # advance time: targets are X_{t+1}, robots move to p_{t+1}
-        cells = next_cells(w, s["robots"])  # [B, N, A, 2]
-        s["robots"] = cells.gather(2, actions[..., None, None].expand(-1, -1, 1, 2)).squeeze(2)
+        s["robots"] = moved_robots(w, s["robots"], actions)
         s["targets"] = targets
         s["time"] = s["time"] + 1
         if w.moving:

@@ -14,7 +14,9 @@ from .geometry import (
     footprints,
     local_map_masks,
     local_maps,
+    moved_robots,
     next_cells,
+    static_step,
     union_mask,
 )
 from .graph import (
@@ -93,6 +95,8 @@ __all__ = [
     "chosen_footprints",
     "coverage",
     "coverage_mask",
+    "moved_robots",
+    "static_step",
     "footprints",
     "graph_shift",
     "local_map_masks",

@@ -90,6 +90,25 @@ def coverage_mask(config: WorldConfig, scenes: Scenes, actions: torch.Tensor) ->
     return union_mask(chosen_footprints(config, scenes, actions), config.grid)
 
 
+def moved_robots(config: WorldConfig, robots: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """Each robot's cell after its action (clipped): long ``[B, N, 2]`` from ``[B, N, 2]`` and
+    actions long ``[B, N]``."""
+    cells = next_cells(config, robots)  # [B, N, A, 2]
+    return cells.gather(2, actions[..., None, None].expand(-1, -1, 1, 2)).squeeze(2)
+
+
+def static_step(
+    config: WorldConfig, scenes: Scenes, actions: torch.Tensor, covered_once: bool = False
+) -> tuple[torch.Tensor, Scenes]:
+    """One closed-loop step on static targets: the team's coverage long ``[B]`` of ``actions``
+    ``[B, N]`` and the next state (robots moved; with ``covered_once`` the swept targets gone)."""
+    seen = coverage_mask(config, scenes, actions)
+    covered = (seen & scenes.targets).flatten(1).sum(1)
+    targets = scenes.targets & ~seen if covered_once else scenes.targets
+    robots = moved_robots(config, scenes.robots, actions)
+    return covered, Scenes(targets=targets, robots=robots, batch_size=[robots.shape[0]])
+
+
 def coverage(config: WorldConfig, scenes: Scenes, actions: torch.Tensor) -> torch.Tensor:
     """Targets inside the union of the chosen footprints (overlap counts once): long ``[B]``.
 
