@@ -8,12 +8,14 @@ Every run is scored on the same episodes (static targets; ``--covered-once`` for
 variant); each line gives the run's coverage in % of the per-step Expert, its difference to DG and
 to the first run (the baseline), in points of the Expert, with 95 % paired intervals over
 episodes. CPU time of the run's training (``metrics.json`` ``cpu_time_s``) is printed beside it,
-so levers are compared at their cost.
+so levers are compared at their cost. A run trained with another ``world.graph_shift`` (e.g.
+``degree``) is scored with its own shift: the scenes, DG and the Expert do not read it.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -48,8 +50,8 @@ def main(argv: list[str]) -> None:
     out = []
     for n in a.robots:
 
-        def rewards(policy, n=n):
-            return cl.episode_rewards(world, policy, n, a.steps, cov, a.episodes, a.seed)
+        def rewards(policy, n=n, w=world):
+            return cl.episode_rewards(w, policy, n, a.steps, cov, a.episodes, a.seed)
 
         base = {
             k: rewards(p) for k, p in cl.baseline_policies(world, cov, ["dg", "expert"]).items()
@@ -61,8 +63,10 @@ def main(argv: list[str]) -> None:
         print(f"N = {n}, T = {a.steps}, {a.episodes} episodes, seed {a.seed}, covered_once={cov}: "
               f"DG {float(dg.mean()):.2f} % of the per-step Expert")  # fmt: skip
         for run in a.runs:
-            model, _ = read_planner(run, world)
-            mine = rewards(imitation_policy(model, world, cov)).sum(1) * scale
+            shift = read_planner(run)[1].graph_shift
+            own = dataclasses.replace(world, graph_shift=shift)
+            model, _ = read_planner(run, own)  # raises, naming any other field that differs
+            mine = rewards(imitation_policy(model, own, cov), w=own).sum(1) * scale
             first = mine if first is None else first
             vs_dg = paired_bootstrap(mine, dg)
             vs_base = paired_bootstrap(mine, first)

@@ -332,6 +332,15 @@ def test_comms_benchmark_runs(tmp_path: Path) -> None:
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "comms.py"
     out = tmp_path / "comms.json"
     args = ["--scenes", "6", "--episodes", "2", "--steps", "3", "--drops", "0,0.5", "--delays", "1"]
+    shipped = script.parents[1] / "src" / "d2coplan" / "weights" / "default_planner.pt"
+    args += [
+        "--dtype-scenes",
+        "2",
+        "--drop-trained",
+        str(shipped),
+        "--plot",
+        str(tmp_path / "c.png"),
+    ]
     run = subprocess.run(
         [sys.executable, str(script), *args, "--json", str(out)],
         capture_output=True,
@@ -347,3 +356,12 @@ def test_comms_benchmark_runs(tmp_path: Path) -> None:
         assert zero["diff"]["mean"] == pytest.approx(zero["d2coplan"] - zero["dg"], abs=1e-6)
     assert "| alone |" in run.stdout
     assert set(res["delay"]) == {"1"} and "late messages" in run.stdout
+    for part in ("one_step", "closed_loop", "delay"):  # the same weights twice: the same numbers
+        for row in res[part].values():
+            assert (
+                row["drop_trained"] == row["d2coplan"] and row["diff_drop_trained"] == row["diff"]
+            )
+    size = res["dtype"]["bytes"]
+    assert size["int8"] < size["float16"] < size["float32"] and size["dg"] == 358
+    assert res["dtype"]["float32"]["vs_float32"]["mean"] == 0.0
+    assert (tmp_path / "c.png").stat().st_size > 10_000

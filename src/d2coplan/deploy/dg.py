@@ -93,6 +93,7 @@ def team_dg(
     clock: Callable[[], float] = time.perf_counter,
     order: Sequence[int] | None = None,
     heard: np.ndarray | None = None,
+    late: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Every robot's own DG on one scene: actions ``[N]`` and each robot's compute seconds ``[N]``.
 
@@ -100,7 +101,9 @@ def team_dg(
     of the windows it received, its footprints and its greedy, read with ``clock``; robots run in
     ``order`` (default ``0 .. N-1``; the actions do not depend on it). ``heard`` bool ``[N, N]``
     (lost messages, :mod:`d2coplan.world.comm`, round 0): robot ``i`` gets ``j``'s message only
-    when ``heard[i, j]``.
+    when ``heard[i, j]``. ``late`` (late messages, ``comm.delay = d``): the cells ``[N, 2]`` and
+    windows ``[N, W, W]`` the robots sent, of step ``t - d``; robot ``i`` then plans with its own
+    cell and window of now and its neighbours' (of now) of then.
     """
 
     if scene.batch_size[0] != 1:
@@ -116,11 +119,22 @@ def team_dg(
         adj = adj & heard
     hood = adj | np.eye(n, dtype=bool)
     cells_all = robots.numpy()
+    if late is not None:
+        cells_then, windows_then = (np.asarray(x) for x in late)
+        if cells_then.shape != cells_all.shape or windows_then.shape != windows.shape:
+            raise ValueError(
+                f"late has cells {list(cells_then.shape)} and windows {list(windows_then.shape)}; "
+                f"expected {list(cells_all.shape)} and {list(windows.shape)}"
+            )
     actions = np.zeros(n, dtype=np.int64)
     seconds = np.zeros(n)
     for i in range(n) if order is None else order:
         ids = np.flatnonzero(hood[i])  # what robot i received (and its own message)
         cells, wins = cells_all[ids], windows[ids]
+        if late is not None:  # the neighbours' messages are d steps old, robot i's own of now
+            old = ids != i
+            cells, wins = np.where(old[:, None], cells_then[ids], cells), wins.copy()
+            wins[old] = windows_then[ids[old]]
         t = clock()
         actions[i] = robot_dg(config, i, ids, cells, wins)
         seconds[i] = clock() - t

@@ -343,6 +343,8 @@ class TeamResult:
     bytes_received: np.ndarray  # [N] bytes each robot received
     rounds: int = 0
     stage_s: list[np.ndarray] = field(default_factory=list)  # per stage: [N] seconds
+    #: per round: what the air carried, every robot's message as received ``[N, width]``
+    messages: list[np.ndarray] = field(default_factory=list)
 
 
 def neighbour_rows(shift: np.ndarray, max_neighbours: int) -> list[tuple[np.ndarray, ...]]:
@@ -372,6 +374,7 @@ def run_team(
     order: Sequence[int] | None = None,
     heard: np.ndarray | None = None,
     message_dtype: str | None = None,
+    late: TeamResult | None = None,
 ) -> TeamResult:
     """One decision of a team of robots that share only messages (the deployment reference).
 
@@ -383,7 +386,9 @@ def run_team(
     (lost messages, R >= the rounds): robot ``i`` gets ``j``'s message of round ``r`` only when
     ``heard[i, r, j]``; a lost one is a masked row of that round's inbox. Messages travel as
     ``message_dtype`` (default: the manifest's, float32 if it names none; :func:`transmit`), and
-    the bytes count :func:`payload_bytes`.
+    the bytes count :func:`payload_bytes`. ``late`` (late messages, ``comm.delay = d``): the
+    team's :class:`TeamResult` of step ``t - d``; robot ``i``'s inbox of round ``r`` then holds its
+    neighbours' (of now) messages of round ``r`` of that decision, while its own state is of now.
     """
     n = windows.shape[0]
     d = programs.max_neighbours
@@ -399,6 +404,14 @@ def run_team(
                 f"heard has shape {list(heard.shape)}; expected [N, R, N] with N = {n} and "
                 f"R >= {rounds} rounds"
             )
+    if late is not None and (
+        len(late.messages) < rounds or any(m.shape[0] != n for m in late.messages)
+    ):
+        got = [list(m.shape) for m in late.messages]
+        raise ValueError(
+            f"late holds messages {got}; expected {rounds} rounds of [N, width] with N = {n} (the "
+            "TeamResult of the same team's decision d steps ago)"
+        )
     windows = np.ascontiguousarray(windows, dtype=np.float32)
     pos = np.ascontiguousarray(pos, dtype=np.float32)
     order = list(range(n)) if order is None else [int(i) for i in order]
@@ -408,6 +421,7 @@ def run_team(
     stage_s = []
     sent = np.zeros(n, dtype=np.int64)
     received = np.zeros(n, dtype=np.int64)
+    carried: list[np.ndarray] = []
     states: list[np.ndarray] = [np.empty(0, np.float32)] * n
     msgs: list[np.ndarray] = [np.empty(0, np.float32)] * n
     names0 = programs.input_names[0]
@@ -430,6 +444,12 @@ def run_team(
         cell = bool(programs.stages[stage - 1].get("cell", False))
         size = payload_bytes(width, cell, dtype)
         msgs = [transmit(msgs[i], cell, dtype) for i in range(n)]  # what the air carries
+        carried.append(np.concatenate(msgs, axis=0))
+        air = carried[-1] if late is None else late.messages[stage - 1]  # late: d steps old
+        if air.shape[1] != width:
+            raise ValueError(
+                f"late messages of round {stage - 1} are {air.shape[1]} wide, not {width}"
+            )
         for i in range(n):
             sent[i] += size
         # the exchange: robot i's inbox holds its neighbours' messages of the last round, padded
@@ -440,7 +460,7 @@ def run_team(
             box = np.zeros((d, width), dtype=np.float32)
             for slot, j in enumerate(ids):
                 if got[slot]:
-                    box[slot] = msgs[j][0]
+                    box[slot] = air[j]
             received[i] += int(got.sum()) * size
             inboxes.append(box)
             masks.append(mask.copy())
@@ -457,7 +477,9 @@ def run_team(
         compute += per
     logits = np.concatenate(states, axis=0)
     actions = np.concatenate(msgs, axis=0).astype(np.int64).reshape(n)
-    return TeamResult(actions, logits, compute, sent, received, programs.n_stages - 1, stage_s)
+    return TeamResult(
+        actions, logits, compute, sent, received, programs.n_stages - 1, stage_s, carried
+    )
 
 
 def check(folder: str, team: str) -> int:
