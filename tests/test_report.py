@@ -176,6 +176,14 @@ def test_report_has_every_section_and_a_second_run_trains_nothing(tmp_path: Path
     )
     assert cl["rl"]["iterations"] == 2
     assert "figures/closed_loop_coverage.png" in text and "figures/rl_learning_curve.png" in text
+    # the design card's chain (the frozen regime's DMP -> the planner) over whole episodes
+    chain = sections["dmp"]["numbers"]["closed_loop"]
+    assert [(r["n_robots"], r["steps"], r["moving"], r["covered_once"]) for r in chain] == [
+        (20, 2, True, False),
+        (3, 2, True, True),
+    ]
+    assert all({"dg", "expert", "imitation", "dmp_dg"} <= set(r["mean"]) for r in chain)
+    assert "The chain in closed loop" in text and "figures/dmp_closed_loop.png" in text
 
     text2, result2, stdout2 = _report(tmp_path / "run2", cache)
     assert result2["trained_now"] == []

@@ -24,9 +24,12 @@ dmp:  # Fig. 6/7 (d2coplan.experiments.dmp); evaluate is merged onto experiment/
   evaluate:
     data: {n_scenes: 400, n_robots: 20}  # moving-target episodes shared by every regime (240 train)
     overrides: {}  # per regime, merged onto conf/regime/<name>.yaml (their CPU-sized defaults)
+  closed_loop: {episodes: 64}  # the chain over whole episodes (report/closed_loop_part.CHAIN; null: not run)
 closed_loop:  # RL fine-tuning of the planner (conf/rl.yaml: the default run) and experiment=closed_loop
   rl: {}  # the default python -m d2coplan.rl (60 iterations, covered_once, T = 20, 20 robots)
-  evaluate: {episodes: 48}  # static and moving, covered_once or not, T = 10 and 20
+  # static and moving, covered_once or not, T = 10 and 20 (20 robots), the two covered_once settings
+  # with headroom and the default recipe's team sizes 4, 10, 50 (static, T = 20); 64 episodes each
+  evaluate: {episodes: 64, settings: [{n_robots: 5, steps: 5, moving: false, covered_once: true}, {n_robots: 10, steps: 3, moving: false, covered_once: true}, {n_robots: 4, steps: 20, moving: false, covered_once: false}, {n_robots: 10, steps: 20, moving: false, covered_once: false}, {n_robots: 50, steps: 20, moving: false, covered_once: false}]}
 parts: [scaling, table1, table2, dmp, closed_loop]  # which parts run
 label: D2CoPlan  # the planner above: the default recipe
 compare:  # the paper's network beside it, on the same scenes (applied on top of the dicts above)

@@ -26,6 +26,7 @@ dmp:  # Fig. 6/7 (d2coplan.experiments.dmp); evaluate is merged onto experiment/
       separate: {map_train: {epochs: 1, batch_size: 6, train_scenes: null, val_scenes: null}, eval_batch_size: 6}
       joint: {action_train: {epochs: 1, batch_size: 6}, eval_batch_size: 6}
       frozen: {action_train: {epochs: 1, batch_size: 6, train_scenes: null, val_scenes: null}, eval_batch_size: 6}
+  closed_loop: {episodes: 2, steps: [2], settings: [{n_robots: 3, steps: 2, moving: true, covered_once: true}], n_boot: 20}  # the chain over whole episodes
 closed_loop:  # RL fine-tuning of the planner (conf/rl.yaml) and experiment=closed_loop (conf/evaluate/closed_loop.yaml)
   rl: {n_robots: 4, max_steps: 3, collector: {num_envs: 2, iterations: 2}, ppo: {epochs: 1, minibatch: 3, critic_warmup: 1}, eval_episodes: 0, eval_every: 0, threads: 1}
   evaluate: {episodes: 3, n_robots: [4], steps: [2, 3], settings: [{n_robots: 3, steps: 2, moving: false, covered_once: true}], n_boot: 20}

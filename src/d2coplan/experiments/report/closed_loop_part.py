@@ -6,16 +6,18 @@ The RL run (``python -m d2coplan.rl`` from the report's imitation planner, with 
 :func:`d2coplan.reuse.run_or_reuse`, so a second report reuses it; the closed-loop evaluation
 (Random, DG, the per-step Expert, imitation and RL D2CoPlan; static and moving targets, with and
 without ``covered_once``) always runs anew, with the scale's ``closed_loop.evaluate`` dict applied
-to ``conf/evaluate/closed_loop.yaml``.
+to ``conf/evaluate/closed_loop.yaml``. :func:`run_chain` adds the design card's chain (the frozen
+regime's DMP feeding the report's planner) in closed loop to the Fig. 6 / Fig. 7 section.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 from typing import Any
 
 from ...config.loader import compose_rl, override, patched
-from ...paths import CURVE_FILE
+from ...paths import CURVE_FILE, DMP_FILE
 from ...pipeline import cache_root, run_or_reuse, world_of
 from ...rl.ppo import PLANNER, train_rl
 from .. import closed_loop
@@ -80,3 +82,45 @@ def run_closed_loop(rep: Any, sec: Section) -> None:
     sec.figures.append(rep.figure(out / "closed_loop_coverage.png", "closed_loop_coverage.png"))
     if (r.folder / CURVE_FILE).is_file():
         sec.figures.append(rep.figure(r.folder / CURVE_FILE, "rl_learning_curve.png"))
+
+
+#: the chain's closed-loop settings (moving targets): 20 robots T = 20 without covered_once, and the
+#: two covered_once settings with headroom; a scale's ``dmp.closed_loop`` dict is applied on top
+CHAIN = {
+    "planners": ["dg", "expert", "imitation", "dmp_dg"],
+    "n_robots": [20],
+    "steps": [20],
+    "moving": [True],
+    "covered_once": [False],
+    "settings": [
+        {"n_robots": 5, "steps": 5, "moving": True, "covered_once": True},
+        {"n_robots": 10, "steps": 3, "moving": True, "covered_once": True},
+    ],
+}
+
+
+def run_chain(rep: Any, sec: Any, regimes: Path, planner_checkpoint: Any) -> str:
+    """The frozen regime's DMP -> the report's planner over whole episodes (experiment=closed_loop,
+    moving targets) against DG on true windows and DG on the same DMP's belief; the section's
+    markdown (empty when ``report.dmp.closed_loop`` is null or the frozen regime did not run)."""
+    extra = dict(rep.scale.dmp).get("closed_loop", {})
+    dmp = regimes / "frozen" / DMP_FILE
+    if extra is None or not dmp.is_file():
+        return ""
+    opts = patched(
+        group_option("evaluate", "closed_loop"),
+        {**CHAIN, **extra, "dmp_checkpoint": str(dmp), "rl_checkpoint": None},
+        "report.dmp.closed_loop",
+    )
+    out = rep.out / "dmp_closed_loop"
+    res = closed_loop.run(with_checkpoint(rep.base, planner_checkpoint, evaluate=opts), out)
+    sec.numbers["closed_loop"] = res["results"]
+    sec.figures.append(rep.figure(out / "closed_loop_coverage.png", "dmp_closed_loop.png"))
+    return (
+        "**The chain in closed loop.** The frozen regime's DMP feeding the report's planner "
+        "(imitation = the chain: DMP -> D2CoPlan), DG on the true windows (dg) and DG on the same "
+        "DMP's belief (dmp_dg), moving targets, against the Expert replanning every step on true "
+        "maps. Paper: one-step only, so there is no paper value.\n\n"
+        + (out / "closed_loop.md").read_text().strip()
+        + "\n\n"
+    )

@@ -17,7 +17,7 @@ from ...evaluation import format_interval
 from ...pipeline import cache_root, run_or_reuse, train_or_reuse, world_of
 from .. import dmp as dmp_exp
 from ..generalization import evaluate_row, write_table
-from .closed_loop_part import run_closed_loop
+from .closed_loop_part import run_chain, run_closed_loop
 from .options import (
     FIGURES,
     ReportConfig,
@@ -255,6 +255,8 @@ class Report:
             + " |",
         ]
         sec.body += "\n".join(lines) + "\n\n"
+        if i == 0:
+            sec.body += run_chain(self, sec, r.folder, planner.checkpoint)
         for name in ("fig6_prediction_planning.png", "fig7_regimes.png"):
             if (r.folder / name).is_file():
                 fig = name if i == 0 else name.replace(".png", f"_{i}.png")
