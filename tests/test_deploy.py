@@ -429,3 +429,31 @@ def test_gat_refusals_name_the_option() -> None:
         robot_stages(gat_with_edges(1, residual=True))
     with pytest.raises(ExportError, match=r"GATConv\(fill_value='mul'\) is not exported"):
         robot_stages(gat_with_edges(1, fill_value="mul"))
+
+
+def test_exporting_the_shipped_planner_writes_into_the_launch_directory(tmp_path: Path) -> None:
+    """``planner.checkpoint=pretrained`` without ``out``: ./robot_programs, the package untouched."""
+    import subprocess
+    import sys
+
+    import d2coplan
+
+    weights = Path(d2coplan.__file__).parent / "weights"
+    before = sorted(p.name for p in weights.iterdir())
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "d2coplan.export",
+            "planner.checkpoint=pretrained",
+            "formats=[onnx]",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+        env=package_env(),
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert f"wrote {tmp_path / 'robot_programs' / 'manifest.json'}" in out.stdout
+    assert sorted(p.name for p in weights.iterdir()) == before

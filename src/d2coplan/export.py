@@ -6,7 +6,9 @@ A Hydra app on its own primary config ``conf/export.yaml`` (typed by
     python -m d2coplan.export planner.checkpoint=PATH [out=DIR] [max_neighbours=32]
         [formats=[torch,onnx]] [message_dtype=float32|float16|int8]
 
-``out`` defaults to ``robot_programs/`` beside the checkpoint. Every value is checked before any
+``out`` defaults to ``robot_programs/`` beside the checkpoint (for ``planner.checkpoint=pretrained``,
+the shipped planner: ``robot_programs/`` in the launch directory, never inside the installed
+package). Every value is checked before any
 work, and a failure (a value out of range, a part that cannot be exported) is one line on stderr
 and exit status 2. See :mod:`d2coplan.deploy.programs` for what each program reads and writes, and
 ``<out>/manifest.json`` for the exported shapes.
@@ -26,7 +28,7 @@ from .configs import config_dir, register_configs
 from .deploy.config import ExportConfig
 from .deploy.writer import export_planner
 from .nn.checkpoint import load_model
-from .paths import resolve_checkpoint, resolve_path
+from .paths import PRETRAINED, resolve_checkpoint, resolve_path
 from .planners import planner_file
 
 register_configs()
@@ -54,7 +56,9 @@ def export(run: ExportConfig) -> Path:
     ckpt = planner_file(ckpt)
     if not ckpt.is_file():
         raise FileNotFoundError(f"planner.checkpoint={run.planner.checkpoint} does not exist")
-    out = resolve_path(run.out) if run.out else ckpt.parent / "robot_programs"
+    shipped = str(run.planner.checkpoint) == PRETRAINED  # never write into the installed package
+    default = resolve_path("robot_programs") if shipped else ckpt.parent / "robot_programs"
+    out = resolve_path(run.out) if run.out else default
     assert out is not None
     if out.exists() and not out.is_dir():
         raise ValueError(f"out={run.out} is a file; allowed: a folder (new or existing)")

@@ -8,7 +8,7 @@ defaults:
 planner:  # the trained planner
   checkpoint: ???  # planner.pt of python -m d2coplan.train (or its run dir); required
   trusted_modules: []  # your own modules the checkpoint's spec may import
-out: null  # folder the programs are written to; null = robot_programs/ beside the checkpoint
+out: null  # folder the programs are written to; null = robot_programs/ beside the checkpoint (pretrained: ./robot_programs)
 max_neighbours: 32  # D: neighbour rows each program takes (1..4096; a robot with more is refused)
 formats: [torch, onnx]  # torch (torch.export .pt2) and/or onnx (onnxruntime; what a robot runs)
 message_dtype: float32  # how messages travel: float32 | float16 | int8 (one float32 scale per message)
