@@ -8,7 +8,10 @@ Every run is scored on the same episodes (static targets; ``--covered-once`` for
 variant); each line gives the run's coverage in % of the per-step Expert, its difference to DG and
 to the first run (the baseline), in points of the Expert, with 95 % paired intervals over
 episodes. CPU time of the run's training (``metrics.json`` ``cpu_time_s``) is printed beside it,
-so levers are compared at their cost. A run trained with another ``world.graph_shift`` (e.g.
+so levers are compared at their cost. ``--spread-colocated`` also scores every run with an
+inference-time rule (not in the library): robots that share a cell take distinct actions, robot
+``i`` its ``r``-th best by its logits, ``r`` = the robots of lower id in its cell (merged robots
+have the same inputs, hence the same logits, and would otherwise stay merged). A run trained with another ``world.graph_shift`` (e.g.
 ``degree``) is scored with its own shift: the scenes, DG and the Expert do not read it.
 """
 
@@ -29,6 +32,25 @@ from d2coplan.planners import read_planner
 from d2coplan.world import WorldConfig
 
 
+class SpreadColocated(torch.nn.Module):
+    """``policy`` with co-located robots spread over their ranked actions (see the module doc)."""
+
+    def __init__(self, policy) -> None:
+        super().__init__()
+        self.policy = policy
+
+    def forward(self, td):
+        td = self.policy(td)
+        logits, cells = td["agents", "logits"], td["agents", "position"].round().long()
+        n, a = logits.shape[-2:]
+        same = (cells[..., :, None, :] == cells[..., None, :, :]).all(-1)  # [..., N, N]
+        lower = torch.ones(n, n, dtype=torch.bool, device=same.device).tril(-1)  # j < i
+        rank = (same & lower).sum(-1).clamp(max=a - 1)  # [..., N]
+        order = torch.argsort(-logits, dim=-1, stable=True)
+        td.set(("agents", "action"), order.gather(-1, rank[..., None]).squeeze(-1))
+        return td
+
+
 def _fmt(d: dict) -> str:
     return f"{d['mean']:+.2f} [{d['low']:+.2f}, {d['high']:+.2f}]"
 
@@ -43,6 +65,7 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--seed", type=int, default=777)
     ap.add_argument("--covered-once", action="store_true")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--spread-colocated", action="store_true", help="also score the spread rule")
     a = ap.parse_args(argv)
     torch.set_num_threads(1)
     world = WorldConfig()
@@ -78,6 +101,13 @@ def main(argv: list[str]) -> None:
             cpu_s = "" if cpu is None else f"  train cpu {cpu:.0f} s"
             print(f"  {run.name:<16} {row['ratio']:6.2f}  - DG {_fmt(vs_dg)}  - baseline "
                   f"{_fmt(vs_base)}{cpu_s}")  # fmt: skip
+            if a.spread_colocated:
+                pol = SpreadColocated(imitation_policy(model, own, cov))
+                spread = rewards(pol, w=own).sum(1) * scale
+                row["spread"] = {"ratio": float(spread.mean()), "vs_dg": paired_bootstrap(spread, dg),
+                                 "vs_run": paired_bootstrap(spread, mine)}  # fmt: skip
+                print(f"  {'  + spread':<16} {row['spread']['ratio']:6.2f}  - DG "
+                      f"{_fmt(row['spread']['vs_dg'])}  - the run {_fmt(row['spread']['vs_run'])}")  # fmt: skip
     if a.json:
         a.json.write_text(json.dumps(out, indent=1))
 
