@@ -15,16 +15,11 @@ from d2coplan.hydra_config import compose_config
 from d2coplan.nn import message_rounds
 from d2coplan.pipeline import build_model
 from d2coplan.planners import DecentralizedGreedy
-from d2coplan.world import CommConfig, WorldConfig
+from d2coplan.world import CommConfig
+from test_comm_delay import OPTIONS, SMALL  # the same small world and networks
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
-SMALL = WorldConfig(grid=40, step=8, sensing_range=3, comm_range=14.0)
-OPTIONS = {  # the default recipe (two rounds) and a two-layer K = 2 graph filter (four rounds)
-    "greedy": ["planner.gnn.features=[16,12]"],
-    "graph_filter": ["planner/gnn/layer=graph_filter", "planner.gnn.features=[16,12]",
-                     "planner.gnn.k_hops=2"],
-}  # fmt: skip
 N, B, T = 9, 2, 5
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import functools
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -212,6 +214,18 @@ def _export(overrides: list[str]) -> Path:
     return export(typed(compose(overrides, config_name="export")))
 
 
+def export_cli(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
+    """``python -m d2coplan.export ARGS`` as a user types it, in ``cwd``."""
+    return subprocess.run(
+        [sys.executable, "-m", "d2coplan.export", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=cwd,
+        env=package_env(),
+    )
+
+
 def test_export_cli(tmp_path: Path) -> None:
     model = untrained(4, **TINY_KW, k_hops=1)
     ck = save_checkpoint(tmp_path / "planner.pt", model, {"world": TINY.to_dict()})
@@ -259,9 +273,6 @@ def test_export_cli_rejects_bad_arguments(tmp_path: Path) -> None:
 )
 def test_export_command_fails_in_one_line(tmp_path: Path, override: str, needle: str) -> None:
     """The real command: a refused value or part is one line on stderr, no traceback, status 2."""
-    import subprocess
-    import sys
-
     kw = (
         {**TINY_KW, "layer": "torch_geometric.nn.GraphConv"}
         if override.startswith("layer")
@@ -272,14 +283,7 @@ def test_export_command_fails_in_one_line(tmp_path: Path, override: str, needle:
     args = [f"planner.checkpoint={ck}", "formats=[torch]"]
     if not override.startswith("layer"):
         args.append(override.replace("FILE", str(tmp_path / "FILE")))
-    out = subprocess.run(
-        [sys.executable, "-m", "d2coplan.export", *args],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=tmp_path,
-        env=package_env(),
-    )
+    out = export_cli(args, tmp_path)
     assert out.returncode == 2, out.stderr[-2000:]
     lines = [line for line in out.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and needle in lines[0], out.stderr[-2000:]
@@ -334,9 +338,6 @@ def test_robot_dg_equals_decentralized_greedy(config: WorldConfig) -> None:
 @pytest.mark.slow
 def test_decentralized_benchmark_runs(tmp_path: Path) -> None:
     """The benchmark script runs end to end (tiny settings) and checks its own actions."""
-    import subprocess
-    import sys
-
     onnx_or_skip()
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "decentralized.py"
     fig = tmp_path / "rt.png"
@@ -355,21 +356,11 @@ def test_decentralized_benchmark_runs(tmp_path: Path) -> None:
 
 def test_export_command_writes_programs(tmp_path: Path) -> None:
     """The real Hydra command, as a user types it, writes a folder that loads and is checksummed."""
-    import subprocess
-    import sys
-
     ck = save_checkpoint(
         tmp_path / "planner.pt", untrained(4, **TINY_KW), {"world": TINY.to_dict()}
     )
-    out = subprocess.run(
-        [sys.executable, "-m", "d2coplan.export", f"planner.checkpoint={ck}", "out=progs"]
-        + ["max_neighbours=5", "formats=[torch]"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=tmp_path,
-        env=package_env(),
-    )
+    args = [f"planner.checkpoint={ck}", "out=progs", "max_neighbours=5", "formats=[torch]"]
+    out = export_cli(args, tmp_path)
     assert out.returncode == 0, out.stderr[-2000:]
     assert f"wrote {tmp_path / 'progs' / 'manifest.json'}" in out.stdout
     programs = RobotPrograms(tmp_path / "progs", "torch", checkpoint=ck)
@@ -433,27 +424,11 @@ def test_gat_refusals_name_the_option() -> None:
 
 def test_exporting_the_shipped_planner_writes_into_the_launch_directory(tmp_path: Path) -> None:
     """``planner.checkpoint=pretrained`` without ``out``: ./robot_programs, the package untouched."""
-    import subprocess
-    import sys
-
     import d2coplan
 
     weights = Path(d2coplan.__file__).parent / "weights"
     before = sorted(p.name for p in weights.iterdir())
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "d2coplan.export",
-            "planner.checkpoint=pretrained",
-            "formats=[onnx]",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=tmp_path,
-        env=package_env(),
-    )
+    out = export_cli(["planner.checkpoint=pretrained", "formats=[onnx]"], tmp_path)
     assert out.returncode == 0, out.stderr[-2000:]
     assert f"wrote {tmp_path / 'robot_programs' / 'manifest.json'}" in out.stdout
     assert sorted(p.name for p in weights.iterdir()) == before
