@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -318,3 +319,19 @@ def test_experiment_config_composes(hydra_conf) -> None:
         r = regime_config(config, name, opts)
         assert isinstance(r, REGIMES[name].config)
         assert r.name == name and r.data.cache_dir == "/tmp/x"
+
+
+def test_the_regimes_static_planner_trains_without_dagger_states() -> None:
+    """``regime.static_data`` sets data fields for the static planner only (no DAgger states by
+    default in separate and frozen), and unknown fields are refused naming them."""
+    from d2coplan.hydra_config import compose_config
+    from d2coplan.pipeline.regime import static_data
+
+    for name in ("frozen", "separate"):
+        cfg = compose_config(["planner=gnn", "mapper=dmp", f"regime={name}"])
+        assert cfg.data.rollout_fraction == 0.5  # the run's own data: the DAgger default
+        data = static_data(cfg.data, cfg.regime.static_data)
+        assert data.rollout_fraction == 0.0
+        assert dataclasses.replace(data, rollout_fraction=0.5) == cfg.data  # nothing else changes
+    with pytest.raises(ValueError, match=r"regime.static_data has unknown fields \['epochs'\]"):
+        static_data(cfg.data, {"epochs": 3})

@@ -49,11 +49,25 @@ def starting_planner(
         return None, {"source": "episodes"}
 
     still = dataclasses.replace(config.world, moving=False)
-    r = train_or_reuse(dataclasses.replace(config, world=still, evaluate=None), label="static")
+    data = static_data(config.data, getattr(regime, "static_data", None) or {})
+    static = dataclasses.replace(config, world=still, data=data, evaluate=None)
+    r = train_or_reuse(static, label="static")
     log.info("%s", r.describe())
     info = {"source": "static", "key": r.key, "reused": r.reused, "trained_s": r.trained_s}
     info["coverage_ratio_vs_expert"] = r.metrics.get("coverage_ratio_vs_expert")
     return load_planner(r.checkpoint, world, trusted), info
+
+
+def static_data(data: Any, fields: dict[str, Any]) -> Any:
+    """The run's data config with ``regime.static_data``'s fields set (unknown fields raise,
+    naming them and the allowed ones)."""
+    known = {f.name for f in dataclasses.fields(data)}
+    bad = sorted(set(fields) - known)
+    if bad:
+        raise ValueError(
+            f"regime.static_data has unknown fields {bad}; allowed: the data fields {sorted(known)}"
+        )
+    return dataclasses.replace(data, **fields)
 
 
 def config_context(

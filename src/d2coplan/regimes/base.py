@@ -70,6 +70,8 @@ class RegimeConfig:
     eval_scenes: int | None = None  # test episodes scored (None: the whole test split)
     eval_batch_size: int = 16  # episodes per planner call while scoring
     pretrain_source: str = "static"  # separate/frozen without planner.checkpoint: static | episodes
+    # pretrain_source=static: data fields set for that planner only (the run's data otherwise)
+    static_data: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
 

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 from ...config.loader import patched
 from ...evaluation import format_interval
 from ...pipeline import cache_root, run_or_reuse, train_or_reuse, world_of
+from ...pipeline.regime import static_data
 from .. import dmp as dmp_exp
 from ..generalization import evaluate_row, write_table
 from .closed_loop_part import run_chain, run_closed_loop
@@ -178,10 +179,12 @@ class Report:
     def _dmp_model(self, sec: Section, d: dict, label: str, base: Config, i: int) -> None:
         """The regimes of one planner of the report (its pre-trained planner is that planner)."""
 
-        planner = self.planner(self.scale.train_n_robots, base=base)
+        regime = group_option("regime", "frozen")
+        # the regimes' static planner: this planner with regime.static_data (no DAgger states)
+        pbase = dataclasses.replace(base, data=static_data(base.data, regime.static_data))
+        planner = self.planner(self.scale.train_n_robots, base=pbase)
         sec.reuse.append(planner.to_dict())
         ev = patched(group_option("evaluate", "dmp"), d.get("evaluate"), "report.dmp.evaluate")
-        regime = group_option("regime", "frozen")
         c = with_checkpoint(
             base,
             planner.checkpoint,
@@ -231,7 +234,8 @@ class Report:
         lines = [
             f"**{label}**. Moving targets; {data.get('n_scenes')} episodes of "
             f"{data.get('n_robots')} robots (60/20/20 split); regimes {list(ev.regimes)}; the pre-trained planner of separate and "
-            f"frozen is this {self.scale.train_n_robots}-robot planner (key {planner.key}). "
+            f"frozen is this {self.scale.train_n_robots}-robot planner with `regime.static_data` "
+            f"{dict(regime.static_data)} (key {planner.key}). "
             "Paper: DMP trained 2000 epochs on 5 scenes of 20 robots.",
             "",
             table.strip(),
