@@ -94,6 +94,11 @@ def test_benchmark_writes_table_and_plot(tmp_path, one_thread):
     assert set(first["mean"]) == {"random", "dg", "expert", "imitation", "rl"}
     assert first["ratio"]["expert"] == pytest.approx(100.0)
     assert set(first["diff"]) == {"random", "dg", "expert", "imitation"}
+    # with rl, the imitation planner's own intervals too: the same pairs seen from imitation
+    assert set(first["diff_imitation"]) == {"random", "dg", "expert"}
+    for o, d in first["diff_imitation"].items():
+        ratio = first["ratio"]
+        assert d["mean"] == pytest.approx(ratio["imitation"] - ratio[o], abs=1e-6)
     assert "ceiling" not in first  # without covered_once nothing bounds the coverage
     assert extra["setting"] == "N=2, static, T=4, covered_once=True"
     targets = sample_scenes(WORLD, 4, 2, torch.Generator().manual_seed(777)).targets
@@ -107,6 +112,7 @@ def test_benchmark_writes_table_and_plot(tmp_path, one_thread):
         assert m <= extra["ceiling"]["targets"]
     text = (tmp_path / "bench" / "closed_loop.md").read_text()
     assert "N=3, moving, T=3, covered_once=True" in text and "% of targets" in text
+    assert "imitation−dg: " in text and "rl−imitation: " in text
     dump = json.loads((tmp_path / "bench" / "closed_loop.json").read_text())
     per = dump["per_step_pct"][first["setting"]]
     assert per["expert"] == pytest.approx([100.0, 100.0]) and len(per["dg"]) == 2

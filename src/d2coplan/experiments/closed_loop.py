@@ -154,6 +154,11 @@ def run(cfg: Any, output_dir: str | Path) -> dict[str, Any]:
         best = "rl" if "rl" in per else ("imitation" if "imitation" in per else "dg")
         top = episode_targets(world, n, opts.episodes, opts.seed) if cov else None
         res = compare(per, best, list(per), opts.reference, opts.n_boot, ceiling=top)
+        if best == "rl" and "imitation" in per:  # the imitation planner's own intervals too
+            rest = [k for k in per if k not in ("rl", "imitation")]
+            res["diff_imitation"] = compare(per, "imitation", rest, opts.reference, opts.n_boot)[
+                "diff"
+            ]
         kind = "moving" if world.moving else "static"
         setting = f"N={n}, {kind}, T={t}, covered_once={cov}"
         where = {"n_robots": n, "steps": t, "moving": world.moving, "covered_once": cov}
@@ -270,7 +275,8 @@ def markdown_table(results: list[dict[str, Any]], opts: ClosedLoopConfig) -> str
         f"Closed loop: {opts.episodes} seeded episodes per setting (N robots each), seed "
         f"{opts.seed}. Coverage per episode (% of {opts.reference}; covered_once: also % of the "
         f"episode's targets, the ceiling); diff = paired bootstrap 95 % interval of the best "
-        f"learned planner minus each, in points of {opts.reference}.",
+        f"learned planner minus each (with rl: also imitation minus each), in points of "
+        f"{opts.reference}.",
         "",
         "| setting | " + " | ".join(names) + " | diffs |",
         "|---|" + "---|" * len(names) + "---|",
@@ -287,9 +293,10 @@ def markdown_table(results: list[dict[str, Any]], opts: ClosedLoopConfig) -> str
             parts = [f"{pct:.1f} %"] if pct else []
             parts += [] if top is None else [f"{top:.1f} % of targets"]
             cells.append(f"{m:.0f} ({'; '.join(parts)})" if parts else f"{m:.0f}")
+        pairs = [(r["against"], o, d) for o, d in r.get("diff", {}).items()]
+        pairs += [("imitation", o, d) for o, d in r.get("diff_imitation", {}).items()]
         diffs = "; ".join(
-            f"{r['against']}−{o}: {d['mean']:+.2f} [{d['low']:+.2f}, {d['high']:+.2f}]"
-            for o, d in r.get("diff", {}).items()
+            f"{a}−{o}: {d['mean']:+.2f} [{d['low']:+.2f}, {d['high']:+.2f}]" for a, o, d in pairs
         )
         lines.append(f"| {r['setting']} | " + " | ".join(cells) + f" | {diffs} |")
     return "\n".join(lines)
