@@ -238,8 +238,16 @@ def _rank_zero_alone(tmp_path: Path, join_timeout: str) -> tuple[subprocess.Pope
     cmd = [sys.executable, "-m", "d2coplan.train", *TINY, f"data.cache_dir={tmp_path / 'cache'}",
            f"hydra.run.dir={tmp_path / 'run'}"]  # fmt: skip
     root = Path(__file__).resolve().parents[1]  # PYTHONPATH=src stays this checkout's
+    # Ctrl-C as in a terminal: a suite started in the background (`nohup make test &`) inherits an
+    # ignored SIGINT, which Python keeps, and the rank would never see the test's SIGINT
     return subprocess.Popen(cmd, cwd=root, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True), port  # fmt: skip
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint), port  # fmt: skip
+
+
+def _default_sigint() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def test_a_missing_rank_fails_within_the_join_timeout_naming_it_and_ctrl_c_stops_it(tmp_path):
