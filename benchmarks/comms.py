@@ -63,14 +63,20 @@ def scenes_of(world: WorldConfig, scenes: int, robots: int, seed: int):
     return env.reset(), env.scenes()
 
 
+def policies_of(models: dict, world: WorldConfig, covered_once: bool = False) -> dict:
+    """Fresh env policies: each learned planner of ``models`` and DG, by name."""
+    pols = {k: D2CoPlanPolicy(m, world, covered_once=covered_once) for k, m in models.items()}
+    pols["dg"] = DecentralizedPolicy(DecentralizedGreedy(world), world, covered_once=covered_once)
+    return pols
+
+
 def one_step(models: dict, world: WorldConfig, drops: list[float], scenes: int, robots: int, seed):
     """Per-scene % of Expert ``{(planner, p): [S]}`` on one seeded batch of scenes."""
     rounds = max(message_rounds(m) for m in models.values())
     td, sc = scenes_of(world, scenes, robots, seed)
     expert = coverage(world, sc, Expert(world)(sc)).double().clamp_min(1.0)
     u = torch.rand(scenes, robots, rounds, robots, generator=torch.Generator().manual_seed(seed))
-    policies = {k: D2CoPlanPolicy(m, world) for k, m in models.items()}
-    policies["dg"] = DecentralizedPolicy(DecentralizedGreedy(world), world)
+    policies = policies_of(models, world)
     out = {}
     for p in [*drops, 1.0]:
         t = td.clone()
@@ -100,20 +106,13 @@ def closed_loop(models, world, drops, episodes, steps, robots, seed, covered_onc
         env.set_seed(seed)
         return env.rollout(steps, policy)["next", "agents", "reward"][..., 0, 0].double()
 
-    def policies():
-        pols = {k: D2CoPlanPolicy(m, world, covered_once=covered_once) for k, m in models.items()}
-        pols["dg"] = DecentralizedPolicy(
-            DecentralizedGreedy(world), world, covered_once=covered_once
-        )
-        return pols
-
     key = UNCOVERED_KEY if covered_once else TARGETS_KEY
     out = {("expert", None): run(PlannerPolicy(Expert(world), world, key), None)}
     for p in [*drops, 1.0]:
-        for name, pol in policies().items():
+        for name, pol in policies_of(models, world, covered_once).items():
             out[(name, p)] = run(pol, p)
     for d in delays:
-        for name, pol in policies().items():
+        for name, pol in policies_of(models, world, covered_once).items():
             out[(name, "delay", d)] = run(pol, 0.0, d)
     return out
 

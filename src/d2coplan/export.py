@@ -8,9 +8,8 @@ A Hydra app on its own primary config ``conf/export.yaml`` (typed by
 
 ``out`` defaults to ``robot_programs/`` beside the checkpoint (for ``planner.checkpoint=pretrained``,
 the shipped planner: ``robot_programs/`` in the launch directory, never inside the installed
-package). Every value is checked before any
-work, and a failure (a value out of range, a part that cannot be exported) is one line on stderr
-and exit status 2. See :mod:`d2coplan.deploy.programs` for what each program reads and writes, and
+package). Every value is checked before any work, and a failure (a value out of range, a part that
+cannot be exported) is one line on stderr and exit status 2. See :mod:`d2coplan.deploy.programs` for what each program reads and writes, and
 ``<out>/manifest.json`` for the exported shapes.
 """
 

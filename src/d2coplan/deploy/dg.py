@@ -133,8 +133,8 @@ def team_dg(
         cells, wins = cells_all[ids], windows[ids]
         if late is not None:  # the neighbours' messages are d steps old, robot i's own of now
             old = ids != i
-            cells, wins = np.where(old[:, None], cells_then[ids], cells), wins.copy()
-            wins[old] = windows_then[ids[old]]
+            cells = np.where(old[:, None], cells_then[ids], cells)
+            wins = np.where(old[:, None, None], windows_then[ids], wins)
         t = clock()
         actions[i] = robot_dg(config, i, ids, cells, wins)
         seconds[i] = clock() - t

@@ -51,28 +51,17 @@ def make_context(
     train = train or TrainConfig(progress=False)
     d = regime.data
     t0 = time.perf_counter()
-    if data is None and d.source == "closed_loop":
-        data, _, _ = load_or_generate_closed_loop(
-            world,
-            d.n_scenes,
-            d.n_robots,
-            d.seed,
-            cache_dir=resolve_path(d.cache_dir),
-            chunk=d.chunk,
-            steps=d.steps,
-            policy=d.policy,
-            progress=bool(train.progress),
-        )
     if data is None:
-        data, _, _ = load_or_generate_moving(
-            world,
-            d.n_scenes,
-            d.n_robots,
-            d.seed,
-            cache_dir=resolve_path(d.cache_dir),
-            chunk=d.chunk,
-            progress=bool(train.progress),
-        )
+        args = (world, d.n_scenes, d.n_robots, d.seed)
+        kw = {
+            "cache_dir": resolve_path(d.cache_dir),
+            "chunk": d.chunk,
+            "progress": bool(train.progress),
+        }
+        if d.source == "closed_loop":
+            data, _, _ = load_or_generate_closed_loop(*args, steps=d.steps, policy=d.policy, **kw)
+        else:
+            data, _, _ = load_or_generate_moving(*args, **kw)
     for split in ("train", "val", "test"):
         if len(data.split(split)) == 0:
             raise ValueError(f"regime.data.n_scenes={d.n_scenes} leaves an empty {split} split")
