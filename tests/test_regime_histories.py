@@ -71,6 +71,40 @@ def test_training_histories_equal_the_envs_window_history() -> None:
     assert torch.equal(r["window_history"], hist)
 
 
+def test_covered_once_histories_are_the_chains_input() -> None:
+    """With covered_once the states are the env's: histories ``window_history - covered_history``
+    (what the chain's DMP reads), next-step maps the targets the step can still score, labels the
+    Expert's on them; the covered targets are gone from the maps but were in the env's windows."""
+    r = rollout_states(CFG, E, N_ROBOTS, T, SEED, covered_once=True)
+    full = rollout_states(CFG, E, N_ROBOTS, T, SEED)
+    batch = _dataset(r).batch(torch.arange(E * T))
+    env = CoverageEnv(E, N_ROBOTS, CFG, max_steps=T, seed=SEED, covered_once=True)
+    policy = PlannerPolicy(Expert(CFG), CFG, ("privileged", "uncovered_targets"))
+    td = env.reset()
+    hist, nxt, pos, acts, seen = [], [], [], [], []
+    for _ in range(T):
+        hist.append(td["agents", "window_history"] - td["agents", "covered_history"])
+        seen.append(td["agents", "window_history"])
+        nxt.append(td["privileged", "uncovered_targets"])
+        pos.append(td["agents", "position"].long())
+        acts.append(policy(td)["agents", "action"])
+        td = env.step(td)["next"]
+    hist, seen = torch.stack(hist, 1).flatten(0, 1), torch.stack(seen, 1).flatten(0, 1)
+    nxt, pos = torch.stack(nxt, 1).flatten(0, 1), torch.stack(pos, 1).flatten(0, 1)
+    acts = torch.stack(acts, 1).flatten(0, 1)
+    s, h, g = E * T, CFG.history, CFG.grid
+    assert torch.equal(r["window_history"], hist)
+    assert not torch.equal(hist, seen) and (hist >= 0).all()  # the team did cover targets
+    x = batch.x.view(s, N_ROBOTS, h, g, g)
+    assert torch.equal(x, windows_to_maps(CFG, hist, pos).float())
+    truth = local_map_masks(CFG, pos)[:, :, None] * nxt[:, None, None]
+    assert torch.equal(batch.truth_map, truth.reshape(s * N_ROBOTS, 1, g, g).float())
+    assert torch.equal(batch.y, acts.reshape(-1))
+    assert (r["counts"] <= full["counts"]).all() and r["counts"].sum() < full["counts"].sum()
+    first = torch.arange(E) * T  # each episode's first state: nothing covered yet
+    assert torch.equal(r["counts"][first], full["counts"][first])
+
+
 def test_static_robots_reduce_to_the_static_batch() -> None:
     """With past cells all equal to today's cell the closed-loop batch is the static one."""
     static = generate_moving(CFG, 6, N_ROBOTS, seed=2, chunk=6, progress=False)
@@ -108,6 +142,7 @@ def test_source_static_is_todays_data_and_closed_loop_is_rolled(tmp_path: Path) 
         ({"source": "rollout"}, r"regime.data.source='rollout' is unknown; allowed"),
         ({"source": "closed_loop", "policy": "d2coplan"}, r"regime.data.policy='d2coplan'"),
         ({"source": "closed_loop", "steps": 0}, r"regime.data.steps=0 is out of range"),
+        ({"covered_once": True}, r"regime.data.covered_once=true needs episodes"),
     ],
 )
 def test_bad_data_source_is_refused_naming_the_value(kw: dict, match: str) -> None:
@@ -129,6 +164,11 @@ def test_closed_loop_cache_is_keyed_and_reloaded(tmp_path: Path) -> None:
     d, path4, _ = load_or_generate_closed_loop(*args, chunk=8, steps=3, progress=False)
     assert not hit3 and len({path, path3, path4}) == 3
     assert not torch.equal(a.past, c.past)  # DG drives the robots elsewhere
+    e, path5, hit5 = load_or_generate_closed_loop(
+        *args, chunk=8, steps=4, covered_once=True, progress=False
+    )
+    assert not hit5 and path5 not in {path, path3, path4}
+    assert not torch.equal(a.counts, e.counts)  # only the targets still to cover
     assert d.past.shape == a.past.shape
 
 

@@ -237,15 +237,19 @@ def window_history(env: Any, occ_hist: torch.Tensor | None = None) -> torch.Tens
     return history_windows(env.world, occ, s["robots"], s["pos_hist"])
 
 
-def covered_history(env: Any) -> torch.Tensor:
-    """:func:`window_history` of the targets covered before ``t`` only (moving, ``covered_once``):
-    counts ``[B, N, H, W, W]``, each such target at its cell of step ``t - H + 1 + k``."""
+def covered_maps(env: Any) -> torch.Tensor:
+    """The global maps of the targets covered before ``t`` (moving, ``covered_once``): counts
+    ``[B, H, G, G]``, channel ``k`` each such target at its cell of step ``t - H + 1 + k``."""
     s, h = env._state, env.world.history
     done = s["valid"] & s["covered"]
     steps = [s["tau"] - (h - 1 - k) for k in range(h)]
-    return window_history(
-        env, torch.stack([env._counts(env._positions_at(s, t), done) for t in steps], 1)
-    )
+    return torch.stack([env._counts(env._positions_at(s, t), done) for t in steps], 1)
+
+
+def covered_history(env: Any) -> torch.Tensor:
+    """:func:`window_history` of the targets covered before ``t`` only (moving, ``covered_once``):
+    counts ``[B, N, H, W, W]``, each such target at its cell of step ``t - H + 1 + k``."""
+    return window_history(env, covered_maps(env))
 
 
 def agent_maps(

@@ -50,6 +50,7 @@ class MovingDataConfig:
     )
     steps: int = 20  # closed_loop: steps per rolled episode (one state per step)
     policy: str = "expert"  # closed_loop: who drives the robots (expert | dg)
+    covered_once: bool = False  # closed_loop: each target counts once; states keep the uncovered
 
     def __post_init__(self) -> None:
         if self.source not in DATA_SOURCES:
@@ -58,6 +59,11 @@ class MovingDataConfig:
             )
         if self.source == "closed_loop":
             check_policy(self.policy, self.steps)
+        elif self.covered_once:
+            raise ValueError(
+                "regime.data.covered_once=true needs episodes; set regime.data.source=closed_loop "
+                f"(got source={self.source!r})"
+            )
 
 
 @dataclass

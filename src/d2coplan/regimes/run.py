@@ -59,7 +59,8 @@ def make_context(
             "progress": bool(train.progress),
         }
         if d.source == "closed_loop":
-            data, _, _ = load_or_generate_closed_loop(*args, steps=d.steps, policy=d.policy, **kw)
+            kw.update(steps=d.steps, policy=d.policy, covered_once=d.covered_once)
+            data, _, _ = load_or_generate_closed_loop(*args, **kw)
         else:
             data, _, _ = load_or_generate_moving(*args, **kw)
     for split in ("train", "val", "test"):

@@ -14,6 +14,7 @@ data:  # moving-target episodes, Expert-labelled on the next-step truth (cached)
   source: static  # static: robots stand still during the history | closed_loop: states of env episodes, histories as the env's window_history
   steps: 20  # closed_loop: steps per rolled episode (one state per step, episode-major; n_scenes and the stages' train_scenes/val_scenes then count states: 48 = 2.4 episodes, so raise them)
   policy: expert  # closed_loop: who drives the robots (expert: the Expert labels on the next-step truth | dg)
+  covered_once: false  # closed_loop: each target counts once; a state keeps only the targets not yet covered (the chain's input in such an episode)
 action_train:  # DMP and planner together on the action cross-entropy vs Expert labels
   epochs: 6  # passes over the training episodes; the best-validation weights are kept
   batch_size: 16  # episodes per batch (all their robots form one graph batch)

@@ -15,6 +15,7 @@ data:  # moving-target episodes, Expert-labelled on the next-step truth (cached)
   source: static  # static: robots stand still during the history | closed_loop: states of env episodes, histories as the env's window_history
   steps: 20  # closed_loop: steps per rolled episode (one state per step, episode-major; n_scenes and the stages' train_scenes/val_scenes then count states: 48 = 2.4 episodes, so raise them)
   policy: expert  # closed_loop: who drives the robots (expert: the Expert labels on the next-step truth | dg)
+  covered_once: false  # closed_loop: each target counts once; a state keeps only the targets not yet covered (the chain's input in such an episode)
 pretrain_source: static  # without planner.checkpoint: static = the planner python -m d2coplan.train trains with this run's planner/data/train and static_data below (cached, reused) | episodes = pretrain below
 static_data: {rollout_fraction: 0.0}  # pretrain_source=static: data fields for that planner only; no DAgger states (measured: the design card's DMP + D2CoPlan - DMP + DG fell from +15.45 to -2.77 targets with the DAgger planner, docs/results.md)
 pretrain:  # planner on the episodes' ground-truth next-step maps (pretrain_source: episodes only)
