@@ -15,7 +15,7 @@ import torch
 
 from d2coplan.data.moving import generate_moving
 from d2coplan.mappers import DMPMapperConfig
-from d2coplan.nn import D2CoPlan
+from d2coplan.nn import D2CoPlan, read_checkpoint
 from d2coplan.nn.dmp import DMP, DMPPlanner
 from d2coplan.regimes import (
     REGIMES,
@@ -335,3 +335,61 @@ def test_the_regimes_static_planner_trains_without_dagger_states() -> None:
         assert dataclasses.replace(data, rollout_fraction=0.5) == cfg.data  # nothing else changes
     with pytest.raises(ValueError, match=r"regime.static_data has unknown fields \['epochs'\]"):
         static_data(cfg.data, {"epochs": 3})
+
+
+def test_frozen_restarts_keep_the_lowest_validation_loss(data, tmp_path: Path) -> None:
+    """restarts=3 trains three DMP initialisations (seeds seed + 1 + r) and keeps the one whose
+    best validation loss is lowest: its weights are that restart's best.pt, its record the stage's;
+    restart 0 is the restarts=1 run bit for bit."""
+    one = _ctx(data, tmp_path / "one", "frozen")
+    planner = pretrain_planner(one)
+    one.pretrained_planner = planner
+    single = REGIMES["frozen"].build(one)
+    ctx = _ctx(data, tmp_path / "three", "frozen")
+    ctx.options = dataclasses.replace(ctx.options, restarts=3)
+    ctx.pretrained_planner = planner
+    kept = REGIMES["frozen"].build(ctx)
+    losses = [ctx.stages[f"action_train_restart{r}"]["best_val_loss"] for r in range(3)]
+    r = min(range(3), key=lambda i: losses[i])
+    assert ctx.stages["action_train"]["restart"] == r
+    assert ctx.stages["action_train"]["best_val_loss"] == min(losses)
+    assert len(set(losses)) > 1  # the initialisations differ
+    assert losses[0] == one.stages["action_train"]["best_val_loss"]
+    best = read_checkpoint(tmp_path / "three" / f"action_train_restart{r}" / "best.pt", "best")
+    model = best["state"]["model"]
+    state = kept.dmp.state_dict()
+    assert all(torch.equal(v, model[f"dmp.{k}"]) for k, v in state.items())
+    first = read_checkpoint(tmp_path / "three" / "action_train_restart0" / "best.pt", "best")
+    alone = single.dmp.state_dict()
+    assert all(torch.equal(alone[k], first["state"]["model"][f"dmp.{k}"]) for k in alone)
+    with pytest.raises(ValueError, match=r"regime.restarts=0 is out of range"):
+        dataclasses.replace(ctx.options, restarts=0)
+
+
+def test_dg_threshold_is_the_best_on_validation_episodes(data, tmp_path: Path) -> None:
+    """With regime.dg_thresholds, DMP + DG's threshold is the listed value under which DG on the
+    DMP's belief covers the most validation targets (brute force over the list), and the test
+    score uses it; a value outside [0, 1) is refused, named."""
+    from d2coplan.mappers import DMPMapper, MappedPlanner
+    from d2coplan.planners import make_planner
+    from d2coplan.regimes.scoring import dg_threshold, score
+    from d2coplan.world import coverage
+
+    ctx = _ctx(data, tmp_path, "frozen")
+    trained = REGIMES["frozen"].build(ctx)
+    grid = [0.05, 0.2, 0.35, 0.5, 0.65]
+    ctx.options = dataclasses.replace(ctx.options, dg_thresholds=grid)
+    index = ctx.split("val", None)
+    ep = ctx.data.episodes(index)
+
+    def val_cov(t: float) -> float:
+        m = MappedPlanner(DMPMapper(trained.dmp, CFG, t), make_planner("dg", CFG), CFG, 4)
+        return float(coverage(CFG, ep.next_scenes, m(ep)).double().sum())
+
+    covs = [val_cov(t) for t in grid]
+    chosen = dg_threshold(ctx, trained.dmp)
+    assert chosen == grid[max(range(len(grid)), key=lambda i: (covs[i], -i))]
+    metrics, _ = score(ctx, trained)
+    assert metrics["dg_threshold"] == chosen
+    with pytest.raises(ValueError, match=r"regime.dg_thresholds holds 1.0, out of range"):
+        dataclasses.replace(ctx.options, dg_thresholds=[0.3, 1.0])

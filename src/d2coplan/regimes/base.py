@@ -78,8 +78,16 @@ class RegimeConfig:
     pretrain_source: str = "static"  # separate/frozen without planner.checkpoint: static | episodes
     # pretrain_source=static: data fields set for that planner only (the run's data otherwise)
     static_data: dict = field(default_factory=dict)
+    # DMP + DG's belief threshold, chosen among these by DMP + DG's coverage on the validation
+    # episodes (empty: mapper.threshold)
+    dg_thresholds: list[float] = field(default_factory=list)
 
     def __post_init__(self) -> None:
+        for t in self.dg_thresholds:
+            if not 0.0 <= float(t) < 1.0:
+                raise ValueError(
+                    f"regime.dg_thresholds holds {t!r}, out of range; allowed: values in [0, 1)"
+                )
 
         if self.pretrain_source not in PRETRAIN_SOURCES:
             raise ValueError(
@@ -155,9 +163,17 @@ def freeze(module: nn.Module) -> nn.Module:
 
 
 def fit_stage(
-    ctx: RegimeContext, stage: str, model: nn.Module, loss_fn, opts: TrainConfig, **kw: Any
+    ctx: RegimeContext,
+    stage: str,
+    model: nn.Module,
+    loss_fn,
+    opts: TrainConfig,
+    record: str | None = None,
+    **kw: Any,
 ):
-    """Train ``model`` on stage ``stage`` of the regime (into ``output_dir/stage``); records timings."""
+    """Train ``model`` on stage ``stage`` of the regime (into ``output_dir/<record>``, ``record``
+    defaulting to ``stage``); records timings and the stage's result under ``record``."""
+    record = record or stage
     if opts.loss != "cross_entropy":
         raise ValueError(
             f"regime.{stage}.loss={opts.loss!r}: regime stages train with their own losses; "
@@ -179,13 +195,13 @@ def fit_stage(
         lambda g: ctx.data.batches(train_idx, bs, shuffle=True, generator=g),
         lambda: ctx.data.batches(val_idx, bs),
         run,
-        ctx.output_dir / stage,
+        ctx.output_dir / record,
         device=ctx.device,
         seed=ctx.seed,
         **kw,
     )
-    ctx.timings[f"{stage}_s"] = time.perf_counter() - t0
-    ctx.stages[stage] = {
+    ctx.timings[f"{record}_s"] = time.perf_counter() - t0
+    ctx.stages[record] = {
         "best_val_loss": result.best_val_loss,
         "best_epoch": result.best_epoch,
         "epochs": opts.epochs,

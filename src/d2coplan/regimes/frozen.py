@@ -1,5 +1,7 @@
 """``frozen``: the planner is pre-trained (or given) and frozen; only the DMP learns, from the
-unweighted action cross-entropy against Expert labels, through the frozen planner."""
+unweighted action cross-entropy against Expert labels, through the frozen planner. With
+``restarts`` > 1 several DMP initialisations learn so, and the lowest validation loss is kept (the
+chain's coverage varies with the initialisation and follows that loss: docs/results.md)."""
 
 from __future__ import annotations
 
@@ -24,6 +26,20 @@ class FrozenConfig(RegimeConfig):
         None  # planner on true next-step maps (skipped with a checkpoint)
     )
     action_train: TrainConfig = field(default_factory=TrainConfig)  # DMP through the frozen planner
+    # DMP initialisations trained (action_train each, seeds seed + 1 + r); the lowest validation
+    # loss is kept
+    restarts: int = 1
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if (
+            isinstance(self.restarts, bool)
+            or not isinstance(self.restarts, int)
+            or self.restarts < 1
+        ):
+            raise ValueError(
+                f"regime.restarts={self.restarts!r} is out of range; allowed: an int >= 1"
+            )
 
 
 def train(ctx: RegimeContext) -> Trained:
@@ -36,15 +52,27 @@ def train(ctx: RegimeContext) -> Trained:
     freeze(planner)
     if not ctx.learned_mapper:  # a fixed mapper (examples/custom_mapper): nothing to train
         return Trained(None, planner)
-    torch.manual_seed(ctx.seed + 1)
-    chain = DMPPlanner(ctx.make_dmp(), planner)
-    fit_stage(
-        ctx,
-        "action_train",
-        chain,
-        chain_action_loss(chain),
-        ctx.options.action_train,
-        params=list(chain.dmp.parameters()),
-        train_modules=[chain.dmp],
-    )
-    return Trained(chain.dmp, planner)
+    best = None
+    for r in range(int(ctx.options.restarts)):  # restart r: the DMP initialised from seed + 1 + r
+        torch.manual_seed(ctx.seed + 1 + r)
+        chain = DMPPlanner(ctx.make_dmp(), planner)
+        name = "action_train" if ctx.options.restarts == 1 else f"action_train_restart{r}"
+        result = fit_stage(
+            ctx,
+            "action_train",
+            chain,
+            chain_action_loss(chain),
+            ctx.options.action_train,
+            record=name,
+            params=list(chain.dmp.parameters()),
+            train_modules=[chain.dmp],
+        )
+        if best is None or result.best_val_loss < best[0]:
+            best = (result.best_val_loss, r, chain.dmp, ctx.stages[name])
+    if ctx.options.restarts > 1:  # the kept restart's record is the stage's (metrics.json)
+        ctx.stages["action_train"] = {
+            **best[3],
+            "restart": best[1],
+            "restarts": ctx.options.restarts,
+        }
+    return Trained(best[2], planner)

@@ -30,8 +30,9 @@ def score(
         return _score_fixed_mapper(ctx, trained, index)
     dmp, planner = trained.dmp.eval(), trained.planner.eval()
     chain = DMPPlanner(dmp, planner)
-    oracle, dmp_mapper = OracleMapper(world), DMPMapper(dmp, world, o.threshold)
     bs = int(ctx.options.eval_batch_size)
+    threshold = dg_threshold(ctx, dmp) if ctx.options.dg_thresholds else float(o.threshold)
+    oracle, dmp_mapper = OracleMapper(world), DMPMapper(dmp, world, threshold)
     methods = _methods(world, oracle, dmp_mapper, planner, bs)
     per: dict[str, list[float]] = {k: [] for k in methods}
     weights = tuple(float(w) for w in o.loss_weights)
@@ -62,7 +63,27 @@ def score(
     m["map_weighted_ce"] = ce_num / ce_den if ce_den else math.nan
     m["map_iou"] = inter / union if union else 1.0
     m["accuracy_dmp_d2coplan"] = correct / max(1, total)
+    m["dg_threshold"] = threshold
     return m, per
+
+
+@torch.no_grad()
+def dg_threshold(ctx: RegimeContext, dmp) -> float:
+    """The value of ``regime.dg_thresholds`` at which DG on the DMP's belief covers the most
+    next-step targets over the validation episodes (ties: the first listed)."""
+    world, bs = ctx.world, int(ctx.options.eval_batch_size)
+    index = ctx.split("val", None)
+    dg = make_planner("dg", world)
+    best = None
+    for t in ctx.options.dg_thresholds:
+        method = MappedPlanner(DMPMapper(dmp, world, float(t)), dg, world, bs)
+        total = 0.0
+        for i in range(0, len(index), bs):
+            ep = ctx.data.episodes(index[i : i + bs])
+            total += float(coverage(world, ep.next_scenes, method(ep)).double().sum())
+        if best is None or total > best[0]:
+            best = (total, float(t))
+    return best[1]
 
 
 def _score_fixed_mapper(

@@ -35,5 +35,7 @@ action_train:  # DMP through the frozen planner (paper: 5 episodes of 20 robots,
   lr_min: 1.0e-6  # learning rate at the last epoch
   train_scenes: 48  # first k training episodes only (paper: 5)
   val_scenes: 32  # first k validation episodes only
+restarts: 3  # DMP initialisations (action_train each, seeds seed + 1 + r); the one with the lowest validation loss is kept (measured: one initialisation gave the chain 854.6 to 879.4 targets over 4 seeds, tracking its validation loss)
+dg_thresholds: [0.1, 0.2, 0.3, 0.4, 0.5]  # DMP + DG's belief threshold: the one covering most on the validation episodes (this DMP learns to feed the planner, not occupancy: at 0.5 DG's belief was empty for some seeds)
 eval_scenes: null  # test episodes scored (null: the whole test split)
 eval_batch_size: 16  # episodes per planner call while scoring
