@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import pytest
 import torch
@@ -206,3 +207,17 @@ def test_dg_on_the_dmp_belief_equals_a_loop_over_robots_and_cells(covered_once, 
         assert torch.equal(got, want)
         td = env.step(td.set(("agents", "action"), got))["next"]
     assert believed > 0
+
+
+def test_dg_on_the_belief_takes_the_runs_threshold(tmp_path) -> None:
+    """experiment=closed_loop's dmp_dg thresholds at the dg_threshold its regime run chose (the
+    metrics.json beside dmp.pt), and falls back to the given value without a usable one."""
+    from d2coplan.experiments.closed_loop import run_dg_threshold
+
+    dmp = tmp_path / "dmp.pt"
+    assert run_dg_threshold(dmp, 0.5) == 0.5  # no metrics.json
+    (tmp_path / "metrics.json").write_text(json.dumps({"dg_threshold": 0.2}))
+    assert run_dg_threshold(dmp, 0.5) == 0.2
+    for bad in ('{"dg_threshold": 1.5}', '{"dg_threshold": "0.2"}', "[1, 2]", "not json"):
+        (tmp_path / "metrics.json").write_text(bad)
+        assert run_dg_threshold(dmp, 0.4) == 0.4, bad

@@ -23,7 +23,8 @@ RL actor also sees the covered window). On moving targets the imitation planner 
 window, or, with ``evaluate.dmp_checkpoint`` (a regime run's ``dmp.pt``, its ``planner.pt`` as
 ``planner.checkpoint``), the DMP's prediction on each robot's window (the chain,
 :func:`~d2coplan.rl.belief.chain_map`), and then ``dmp_dg`` runs too: DG on the same DMP's belief
-(:class:`~d2coplan.rl.belief.BeliefPolicy`, threshold ``mapper.threshold``, else 0.5), next to DG
+(:class:`~d2coplan.rl.belief.BeliefPolicy`, at the ``dg_threshold`` of the ``metrics.json`` beside
+the DMP, else ``mapper.threshold``, else 0.5), next to DG
 on the true windows; an RL planner fine-tuned behind a DMP runs on moving settings only.
 """
 
@@ -67,6 +68,19 @@ def imitation_policy(model: Any, world: WorldConfig, covered_once: bool, dmp: An
     return GreedyPolicy(imitation_net(model, world, covered_once, dmp=dmp), covered_once)
 
 
+def run_dg_threshold(dmp_path: Path, default: float) -> float:
+    """The threshold at which the DMP's regime run scored DMP + DG (``dg_threshold`` of the
+    ``metrics.json`` beside ``dmp_path``, chosen on its validation episodes), else ``default``."""
+    metrics = Path(dmp_path).parent / "metrics.json"
+    try:
+        value = json.loads(metrics.read_text()).get("dg_threshold")
+    except (OSError, ValueError, AttributeError):
+        return default
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < 1:
+        return default
+    return float(value)
+
+
 def _learned(cfg: Any, world: WorldConfig, opts: ClosedLoopConfig, cov: bool) -> dict[str, Any]:
 
     out: dict[str, Any] = {}
@@ -79,6 +93,7 @@ def _learned(cfg: Any, world: WorldConfig, opts: ClosedLoopConfig, cov: bool) ->
         out["imitation"] = imitation_policy(model, world, cov, dmp)
     if dmp is not None and ("dmp_dg" in opts.planners or "imitation" in out):
         threshold = float(getattr(getattr(cfg, "mapper", None), "threshold", 0.5))
+        threshold = run_dg_threshold(resolve_path(opts.dmp_checkpoint), threshold)
         out["dmp_dg"] = BeliefPolicy(make_planner("dg", world), dmp, world, cov, threshold)
     if "rl" in opts.planners and opts.rl_checkpoint:
         net, _ = load_rl_planner(resolve_path(opts.rl_checkpoint))
