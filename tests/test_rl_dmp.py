@@ -221,3 +221,46 @@ def test_dg_on_the_belief_takes_the_runs_threshold(tmp_path) -> None:
     for bad in ('{"dg_threshold": 1.5}', '{"dg_threshold": "0.2"}', "[1, 2]", "not json"):
         (tmp_path / "metrics.json").write_text(bad)
         assert run_dg_threshold(dmp, 0.4) == 0.4, bad
+
+
+def test_chain_levers_benchmark_scores_the_chain_as_the_env_does(tmp_path, one_thread) -> None:
+    """benchmarks/chain_levers.py on a tiny regime run: the chain's coverage is the env's score of
+    the closed-loop benchmark's imitation policy behind that DMP (a second implementation), the
+    same DMP twice differs by exactly 0, and covered_once coverage stays under the episodes' targets."""
+    import importlib.util
+    from pathlib import Path
+
+    from d2coplan.evaluation import closed_loop as cl
+    from d2coplan.experiments.closed_loop import imitation_policy
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "chain_levers.py"
+    spec = importlib.util.spec_from_file_location("chain_levers", script)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    run = regime_run(tmp_path / "regime")
+    dmp = run / "dmp.pt"
+    args = [str(run / "planner.pt"), str(dmp), str(dmp), "--settings", "3,2,1;3,2,0"]
+    records = bench.main([*args, "--episodes", "3", "--json", str(tmp_path / "out.json")])
+    assert json.loads((tmp_path / "out.json").read_text())[0]["n_robots"] == 3
+    model, own = tiny_model(), tiny_dmp()
+    for rec in records:
+        cov = rec["covered_once"]
+        same = rec["diff"]["chain1-chain0"]
+        assert same["mean"] == same["low"] == same["high"] == 0.0
+        assert rec["ratio"]["expert"] == pytest.approx(100.0)
+        per = {
+            k: cl.episode_rewards(MOVING, p, 3, 2, cov, 3, 777).sum(1)
+            for k, p in {
+                "chain": imitation_policy(model, MOVING, cov, own),
+                "expert": cl.baseline_policies(MOVING, cov, ["expert"], seed=777)["expert"],
+            }.items()
+        }
+        want = float(per["chain"].mean()) * 100.0 / float(per["expert"].mean())
+        assert rec["ratio"]["chain0"] == pytest.approx(want, rel=1e-9)
+        if cov:
+            top = float(cl.episode_targets(MOVING, 3, 3, 777).double().mean())
+            assert all(
+                v * float(per["expert"].mean()) / 100.0 <= top + 1e-9 for v in rec["ratio"].values()
+            )
+    with pytest.raises(ValueError, match=r"--settings entry '3,0,1'"):
+        bench.settings("3,0,1")
