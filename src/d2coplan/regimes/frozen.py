@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 import torch
 
+from ..data.cache import check_int_arg
 from ..nn.dmp import DMPPlanner
 from ..training import TrainConfig
 from .base import RegimeConfig, RegimeContext, Trained, fit_stage, freeze
@@ -32,14 +33,7 @@ class FrozenConfig(RegimeConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if (
-            isinstance(self.restarts, bool)
-            or not isinstance(self.restarts, int)
-            or self.restarts < 1
-        ):
-            raise ValueError(
-                f"regime.restarts={self.restarts!r} is out of range; allowed: an int >= 1"
-            )
+        check_int_arg("regime.restarts", self.restarts, 1)
 
 
 def train(ctx: RegimeContext) -> Trained:
