@@ -17,6 +17,8 @@ from d2coplan.nn.counts import (
     footprint_offsets,
     sub_boxes,
 )
+from d2coplan.nn.greedy_conv import GreedyConv
+from d2coplan.pipeline.planner import scored_every_epoch
 from d2coplan.world import WorldConfig, footprints, local_map_masks, local_maps, sample_scenes
 
 WORLD = WorldConfig(grid=40, step=8, sensing_range=3, comm_range=12.0)
@@ -161,3 +163,51 @@ def test_count_encoder_in_d2coplan_trains(batch, cnn, one_thread):
     clone.load_state_dict(model.state_dict())
     model.eval(), clone.eval()
     assert torch.allclose(model(b), clone(b))
+
+
+def _counts_model(cnn=()):
+    torch.manual_seed(0)
+    return D2CoPlan(
+        grid=WORLD.grid,
+        step=WORLD.step,
+        sensing_range=WORLD.sensing_range,
+        comm_range=WORLD.comm_range,
+        gnn_features=(16, 8),
+        layer=GreedyConv,
+        edges=PairOverlaps,
+        encoder=functools.partial(CountEncoder, cnn_channels=list(cnn)),
+    )
+
+
+def test_fixed_inputs_give_the_same_logits_bit_for_bit(batch, one_thread):
+    _, b = batch
+    model = _counts_model().eval()
+    assert model.inputs_fixed()
+    fixed = model.fixed_inputs(b)
+    assert getattr(fixed, "x", None) is None and getattr(b, "x", None) is not None
+    assert fixed.encoded.shape == (b.pos.shape[0], model.encoder.out_features)
+    assert torch.equal(model(fixed), model(b))
+    # the encoder ran as in eval mode even when the model trains (dropout would not apply)
+    model.train()
+    assert torch.equal(model.fixed_inputs(b).encoded, fixed.encoded)
+    # a learning encoder (the counts with a CNN) has no fixed inputs
+    learning = _counts_model(cnn=(4, 8))
+    assert not learning.inputs_fixed()
+    with pytest.raises(ValueError, match="without state"):
+        learning.fixed_inputs(b)
+
+
+def test_validation_batches_are_built_once_and_score_the_same(batch, one_thread):
+    _, b = batch
+    calls = []
+
+    def make():
+        calls.append(1)
+        return iter([b, b])
+
+    model = _counts_model().eval()
+    kept = scored_every_epoch(model, make)
+    first, second = kept(), kept()
+    assert first is second and len(first) == 2 and len(calls) == 1
+    assert all(torch.equal(model(f), model(b)) for f in first)
+    assert scored_every_epoch(_counts_model(cnn=(4, 8)), make) is make

@@ -225,12 +225,14 @@ class D2CoPlan(nn.Module):
         pos = getattr(batch, "pos", None)
         if pos is None:
             raise ValueError("D2CoPlan needs batch.pos [n, 2] (robot cells)")
-        windows = self.windows(batch)
-        h = self.encoder(windows, pos)
+        encoded = getattr(batch, "encoded", None)  # set by fixed_inputs
+        windows = self.windows(batch) if encoded is None else None
+        h = self.encoder(windows, pos) if encoded is None else encoded
         edge_index = batch.edge_index
         edge_weight = getattr(batch, "edge_weight", None)
         edge_attr = getattr(batch, "edge_attr", None) if self.edge_features else None
         if edge_attr is None and self.edges is not None:
+            windows = self.windows(batch) if windows is None else windows
             edge_attr = self.edges(windows, pos, edge_index)
         rounds = None if edge_masks is None else split_rounds(self, edge_masks)
         for li, (layer, (w, a), width) in enumerate(
@@ -255,6 +257,38 @@ class D2CoPlan(nn.Module):
                 )
             h = F.relu(h)
         return h
+
+    def inputs_fixed(self) -> bool:
+        """Whether the encoder and the edge module hold no state (no parameters, no persistent
+        buffers): their outputs then depend on the batch alone (:meth:`fixed_inputs`)."""
+        parts = [self.encoder] + ([self.edges] if self.edges is not None else [])
+        return all(len(m.state_dict()) == 0 for m in parts)
+
+    @torch.no_grad()
+    def fixed_inputs(self, batch: Any) -> Any:
+        """``batch`` with the stateless encoder's output ``encoded [n, F]`` and the edge features
+        ``edge_attr [E, D]`` computed once (as in eval mode) and its windows dropped, so that a
+        batch scored every epoch skips them; :meth:`features` then gives the same bits."""
+        if not self.inputs_fixed():
+            raise ValueError("fixed_inputs needs an encoder and edge module without state")
+        was = self.encoder.training, None if self.edges is None else self.edges.training
+        self.encoder.train(False)
+        if self.edges is not None:
+            self.edges.train(False)
+        try:
+            windows, pos = self.windows(batch), batch.pos
+            out = batch.clone()
+            out.encoded = self.encoder(windows, pos)
+            if self.edges is not None and getattr(batch, "edge_attr", None) is None:
+                out.edge_attr = self.edges(windows, pos, batch.edge_index)
+        finally:
+            self.encoder.train(was[0])
+            if self.edges is not None:
+                self.edges.train(bool(was[1]))
+        for key in ("local_window", "x"):
+            if getattr(out, key, None) is not None:
+                del out[key]
+        return out
 
     def forward(self, batch: Any, edge_masks: Sequence[torch.Tensor] | None = None) -> torch.Tensor:
         """Action logits ``[n, A]`` for every robot of a batch (``local_window``/``x``, ``pos``...);

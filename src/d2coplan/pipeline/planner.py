@@ -11,6 +11,7 @@ import functools
 import math
 import time
 import warnings
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -206,7 +207,7 @@ def _train_planner(
         model,
         planner_loss(net, train),
         train_source,
-        lambda: dataset.batches(distributed.spread(val_idx, dist), bs),  # each rank its part
+        scored_every_epoch(model, lambda: dataset.batches(distributed.spread(val_idx, dist), bs)),
         train,
         output_dir,
         device=dev,
@@ -268,6 +269,22 @@ def _train_planner(
     )
     write_metrics(metrics, output_dir)
     return distributed.broadcast(metrics, dist)
+
+
+def scored_every_epoch(model: D2CoPlan, make: Callable[[], Iterable]) -> Callable[[], Iterable]:
+    """Validation batches (each rank its part): built once and kept, with the model's stateless
+    inputs computed once (:meth:`~d2coplan.nn.D2CoPlan.fixed_inputs`), when it has them (the
+    default's counts and overlaps: 1 s of every epoch, the same bits); else ``make`` itself."""
+    if not model.inputs_fixed():
+        return make
+    kept: list[Any] = []
+
+    def batches() -> list[Any]:
+        if not kept:
+            kept.extend(model.fixed_inputs(b) for b in make())
+        return kept
+
+    return batches
 
 
 def _train_data(data: Any, per_rank: int, world_size: int, epochs: int) -> dict[str, Any]:
