@@ -207,7 +207,9 @@ def _train_planner(
         model,
         planner_loss(net, train),
         train_source,
-        scored_every_epoch(model, lambda: dataset.batches(distributed.spread(val_idx, dist), bs)),
+        scored_every_epoch(
+            model, lambda: dataset.batches(distributed.spread(val_idx, dist), bs), dev
+        ),
         train,
         output_dir,
         device=dev,
@@ -271,17 +273,21 @@ def _train_planner(
     return distributed.broadcast(metrics, dist)
 
 
-def scored_every_epoch(model: D2CoPlan, make: Callable[[], Iterable]) -> Callable[[], Iterable]:
-    """Validation batches (each rank its part): built once and kept, with the model's stateless
-    inputs computed once (:meth:`~d2coplan.nn.D2CoPlan.fixed_inputs`), when it has them (the
-    default's counts and overlaps: 1 s of every epoch, the same bits); else ``make`` itself."""
+def scored_every_epoch(
+    model: D2CoPlan, make: Callable[[], Iterable], device: torch.device | str = "cpu"
+) -> Callable[[], Iterable]:
+    """Validation batches (each rank its part): built once and kept on ``device`` (the model's),
+    with the model's stateless inputs computed once (:meth:`~d2coplan.nn.D2CoPlan.fixed_inputs`),
+    when it has them (the default's counts and overlaps: 1 s of every epoch, the same bits); else
+    ``make`` itself."""
     if not model.inputs_fixed():
         return make
     kept: list[Any] = []
+    dev = torch.device(device)
 
     def batches() -> list[Any]:
         if not kept:
-            kept.extend(model.fixed_inputs(b) for b in make())
+            kept.extend(model.fixed_inputs(b if dev.type == "cpu" else b.to(dev)) for b in make())
         return kept
 
     return batches
