@@ -82,6 +82,11 @@ def test_mapper_windows_are_its_maps_cropped_and_belief_their_union() -> None:
         torch.testing.assert_close(win.reshape(want.shape), want, atol=1e-6, rtol=1e-6)
         dense_belief = (maps[:, :, 0] > mapper.threshold).any(1)
         assert dense_belief.sum() > 0 and torch.equal(mapper.belief(ep).targets, dense_belief)
+        # several thresholds from one DMP pass: each the dense union at its own threshold
+        ts = [0.1, 0.5, 0.9]
+        for t, scenes in zip(ts, mapper.beliefs(ep, ts), strict=True):
+            assert torch.equal(scenes.targets, (maps[:, :, 0] > t).any(1))
+            assert torch.equal(scenes.robots, ep.robots)
 
 
 def test_weighted_cross_entropy_by_hand() -> None:

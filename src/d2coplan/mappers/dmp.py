@@ -120,9 +120,20 @@ class DMPMapper:
         """Believed targets, bool ``[B, G, G]``: union over robots of the cells whose probability
         exceeds ``threshold`` in their windows; a believed cell counts as one target (the DMP
         predicts occupancy). Built from :meth:`windows` (memory O(G^2 + N W^2))."""
-        believed = self.windows(episodes)[:, :, 0] > self.threshold  # [B, N, W, W]
-        targets = windows_union(self.config, believed, episodes.robots)
-        return Scenes(targets=targets, robots=episodes.robots, batch_size=episodes.batch_size)
+        return self.beliefs(episodes, [self.threshold])[0]
+
+    def beliefs(self, episodes: Episodes, thresholds: list[float]) -> list[Scenes]:
+        """:meth:`belief` at each of ``thresholds`` (targets bool ``[B, G, G]`` each), from one
+        pass of the DMP."""
+        prob = self.windows(episodes)[:, :, 0]  # [B, N, W, W]
+        return [
+            Scenes(
+                targets=windows_union(self.config, prob > float(t), episodes.robots),
+                robots=episodes.robots,
+                batch_size=episodes.batch_size,
+            )
+            for t in thresholds
+        ]
 
     def __repr__(self) -> str:
         return f"DMPMapper(threshold={self.threshold})"

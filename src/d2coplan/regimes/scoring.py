@@ -73,17 +73,15 @@ def dg_threshold(ctx: RegimeContext, dmp) -> float:
     next-step targets over the validation episodes (ties: the first listed)."""
     world, bs = ctx.world, int(ctx.options.eval_batch_size)
     index = ctx.split("val", None)
-    dg = make_planner("dg", world)
-    best = None
-    for t in ctx.options.dg_thresholds:
-        method = MappedPlanner(DMPMapper(dmp, world, float(t)), dg, world, bs)
-        total = 0.0
-        for i in range(0, len(index), bs):
-            ep = ctx.data.episodes(index[i : i + bs])
-            total += float(coverage(world, ep.next_scenes, method(ep)).double().sum())
-        if best is None or total > best[0]:
-            best = (total, float(t))
-    return best[1]
+    dg, mapper = make_planner("dg", world), DMPMapper(dmp, world)
+    thresholds = [float(t) for t in ctx.options.dg_thresholds]
+    totals = [0.0] * len(thresholds)
+    for i in range(0, len(index), bs):  # the DMP runs once per batch, DG once per threshold
+        ep = ctx.data.episodes(index[i : i + bs])
+        for j, scenes in enumerate(mapper.beliefs(ep, thresholds)):
+            totals[j] += float(coverage(world, ep.next_scenes, dg(scenes)).double().sum())
+    best = max(range(len(thresholds)), key=lambda j: (totals[j], -j))  # ties: the first listed
+    return thresholds[best]
 
 
 def _score_fixed_mapper(
