@@ -1,6 +1,6 @@
 """Where one epoch of ``python -m d2coplan.train`` goes, and the validation pass kept across epochs.
 
-    python benchmarks/epoch.py [--val-scenes 1600] [--repeat 3] [--threads 2] [--epochs 3]
+    python benchmarks/epoch.py [--val-scenes 1600] [--repeat 3] [--threads 2]
 
 Builds the default recipe's network and world, then times, in this process, each part of an epoch:
 the fresh Expert-labelled scenes, the DAgger rollouts and their labels, the training steps, and the
@@ -8,10 +8,7 @@ validation pass two ways. The baseline rebuilds the validation batches every epo
 the stateless counts and overlaps every time. The kept pass builds the batches once, with
 ``D2CoPlan.fixed_inputs``, and reuses them every epoch (``pipeline.planner.scored_every_epoch``,
 what the trainer does now). It prints seconds per part, the kept/rebuilt ratio, and checks that
-both passes give the same validation loss bit for bit. Then it runs the trainer for ``--epochs``
-epochs four times, alternating: the next epoch's fresh scenes labelled when the epoch starts
-(baseline) and on a background thread while this one trains (``fresh_batches(prefetch=True)``,
-what the trainer does now); it prints the mean epoch of each and checks the weights are equal.
+both passes give the same validation loss bit for bit.
 """
 
 from __future__ import annotations
@@ -25,10 +22,9 @@ from hydra import compose, initialize_config_dir
 from d2coplan.configs import config_dir, register_configs
 from d2coplan.data import generate, labelled_states, rollout_policy, rollout_states
 from d2coplan.nn import deterministic_kernels, flush_denormals, keep_freed_memory
-from d2coplan.pipeline import fresh_batches
 from d2coplan.pipeline.planner import build_model, scored_every_epoch, world_of
 from d2coplan.seeds import stream_generator
-from d2coplan.training import TrainConfig, fit, planner_loss
+from d2coplan.training import planner_loss
 
 
 def best_of(fn, repeat: int) -> float:
@@ -47,7 +43,6 @@ def main() -> None:
     p.add_argument("--val-scenes", type=int, default=1600)
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--epochs", type=int, default=3, help="trainer epochs per run (0: skip)")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     deterministic_kernels(), flush_denormals(), keep_freed_memory()  # as python -m d2coplan.train
@@ -110,29 +105,6 @@ def main() -> None:
     epoch_before = sum(parts.values()) + t_rebuilt
     print(f"validation kept / rebuilt: {t_kept / t_rebuilt:.2f}x the time; the epoch "
           f"{(epoch_before - t_rebuilt + t_kept) / epoch_before:.2f}x; same loss bit for bit: {same}")  # fmt: skip
-    if args.epochs:
-        trainer_epochs(world, data, train, cfg.planner, val, kept, args.epochs)
-
-
-def trainer_epochs(world, data, train, planner, val, kept, epochs: int) -> None:
-    """The trainer's epochs with the next epoch's fresh scenes labelled in line (baseline) and
-    ahead on a background thread (now), alternating runs; the weights must be equal."""
-    opts = TrainConfig(epochs=epochs, batch_size=int(train.batch_size), lr=float(train.lr),
-                       loss=str(train.loss), ce_weight=float(train.ce_weight), progress=False)  # fmt: skip
-    secs: dict[bool, list[float]] = {False: [], True: []}
-    weights = {}
-    for prefetch in (False, True, False, True):
-        torch.manual_seed(0)
-        model = build_model(planner, world)
-        source = fresh_batches(world, data, opts.batch_size, True, model=model, prefetch=prefetch)
-        val_batches = scored_every_epoch(model, lambda: val.batches(torch.arange(len(val)), 16))
-        res = fit(model, planner_loss(model, opts), source, val_batches, opts, None, seed=0)
-        secs[prefetch] += [h["epoch_s"] for h in res.history[1:]]  # the first has no job ahead
-        weights[prefetch] = model.state_dict()
-    same = all(torch.equal(v, weights[True][k]) for k, v in weights[False].items())
-    line, ahead = (sum(secs[p]) / len(secs[p]) for p in (False, True))
-    print(f"trainer epochs (mean of {len(secs[True])} each, after the first): fresh scenes in line "
-          f"{line:.2f} s, labelled ahead {ahead:.2f} s: {ahead / line:.2f}x; same weights: {same}")  # fmt: skip
 
 
 if __name__ == "__main__":

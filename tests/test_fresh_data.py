@@ -106,37 +106,3 @@ def test_team_sizes_give_each_size_an_equal_share_of_expert_labelled_robots() ->
     assert sizes != sorted(sizes)  # the sizes are interleaved, not one after the other
     again = list(fresh_batches(WORLD, data, 4)(torch.Generator().manual_seed(9)))
     assert all(torch.equal(a.pos, b.pos) for a, b in zip(batches, again, strict=True))
-
-
-def _all(batches) -> list[torch.Tensor]:
-    out = []
-    for b in batches:
-        out += [b.local_window, b.y, b.pos] + (
-            [b.gain] if getattr(b, "gain", None) is not None else []
-        )
-    return out
-
-
-def test_epochs_labelled_ahead_are_the_epochs_labelled_in_line() -> None:
-    """The next epoch's fresh scenes labelled on a background thread (prefetch) give the same
-    batches bit for bit, epoch after epoch, with DAgger-style rollouts and with several team
-    sizes; a job is used only for the scenes it was started for (a restored generator)."""
-    dg_rollouts = {"rollout_fraction": 0.5, "rollout_steps": 2, "rollout_policy": "dg",
-                   "rollout_covered_once": False, "cost_to_go_horizon": 0}  # fmt: skip
-    for extra in ({}, {"team_sizes": [2, 4]}):
-        data = SimpleNamespace(**{**vars(DATA), **dg_rollouts, **extra})
-        line = fresh_batches(WORLD, data, 4, gains=True, prefetch=False)
-        ahead = fresh_batches(WORLD, data, 4, gains=True)
-        g_line, g_ahead = torch.Generator().manual_seed(2), torch.Generator().manual_seed(2)
-        for _ in range(3):
-            want, got = _all(line(g_line)), _all(ahead(g_ahead))
-            assert all(torch.equal(a, b) for a, b in zip(want, got, strict=True))
-        parts = 1 if not extra else 2
-        assert line.ahead.used == 0 and ahead.ahead.used == 2 * parts  # epochs 2 and 3 came ahead
-        # a resumed run restores an older generator: the job started for epoch 4 is not used
-        g_old = torch.Generator().manual_seed(2)
-        again = _all(ahead(g_old))
-        first = _all(fresh_batches(WORLD, data, 4, gains=True, prefetch=False)(
-            torch.Generator().manual_seed(2)))  # fmt: skip
-        assert all(torch.equal(a, b) for a, b in zip(again, first, strict=True))
-        assert ahead.ahead.used == 2 * parts

@@ -4,9 +4,6 @@ states of closed-loop rollouts (DAgger, ``data.rollout_fraction``), cost-to-go l
 
 from __future__ import annotations
 
-import functools
-from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import torch
@@ -34,7 +31,6 @@ def fresh_batches(
     world_size: int = 1,
     model: torch.nn.Module | None = None,
     device: torch.device | str = "cpu",
-    prefetch: bool = True,
 ):
     """``train_batches(generator)`` that labels ``data.fresh_per_epoch`` new scenes every epoch.
 
@@ -51,10 +47,6 @@ def fresh_batches(
     stream ``dagger`` at the same block); the rest are fresh scenes as above. With
     ``data.cost_to_go_horizon`` H > 0 one robot of each rollout state is labelled by its
     cost-to-go over H Expert steps (:mod:`d2coplan.data.cost_to_go`).
-
-    ``prefetch``: once an epoch's shuffle is drawn, the next epoch's fresh scenes (those that need
-    no model) are labelled on a background thread while this epoch trains; the epochs are the
-    same bit for bit either way (``False``: labelled when the epoch starts).
     """
 
     n, chunk = int(data.fresh_per_epoch) // int(world_size), int(data.chunk)
@@ -77,15 +69,10 @@ def fresh_batches(
     scenes = [n] if sizes == [base] else [max(1, round(n * base / (k * len(sizes)))) for k in sizes]
     stride = max(-(-m // chunk) for m in scenes)  # chunks of one size's part
 
-    ahead = _Ahead()
-
-    def scenes_of(k: int, m: int, first: int) -> Any:  # the model-free part: new labelled scenes
-        return generate(world, m - round(m * frac), k, seed=int(data.seed), chunk=chunk,
-                        progress=False, purpose="fresh_data", first_chunk=first, gains=gains)  # fmt: skip
-
     def part(k: int, m: int, first: int) -> Any:
         n_roll = round(m * frac)
-        ds = ahead.take((k, m, first), lambda: scenes_of(k, m, first))
+        ds = generate(world, m - n_roll, k, seed=int(data.seed), chunk=chunk, progress=False,
+                      purpose="fresh_data", first_chunk=first, gains=gains)  # fmt: skip
         if n_roll:
             gen = stream_generator("dagger", int(data.seed), first % BLOCK)
             states = rollout_states(world, rollout_policy(who, world, model, device), n_roll, k,
@@ -95,68 +82,18 @@ def fresh_batches(
                                            bool(data.rollout_covered_once)))  # fmt: skip
         return ds
 
-    def keys(g: torch.Generator) -> list[tuple[int, int, int]]:  # draws the epoch's block
-        first = int(torch.randint(0, FRESH_EPOCHS, (1,), generator=g)) * per_epoch
-        first += int(rank) * per_rank
-        if len(scenes) == 1:
-            return [(sizes[0], n, first)]
-        # several team sizes: size j's chunks sit at its own offset of a block L times as wide
-        return [(k, m, first * len(sizes) * stride // per_rank + j * stride)
-                for j, (k, m) in enumerate(zip(sizes, scenes, strict=True))]  # fmt: skip
-
-    def next_epoch(g: torch.Generator) -> None:  # once this epoch's shuffle is drawn
-        if not prefetch:
-            return
-        peek = torch.Generator()
-        peek.set_state(g.get_state())  # g itself is not touched
-        ahead.start({key: functools.partial(scenes_of, *key) for key in keys(peek)})
-
     def batches(g: torch.Generator):
-        parts = [part(*key) for key in keys(g)]
-        if len(parts) == 1:  # one team size: the epoch as before team_sizes existed
-            out = parts[0].batches(torch.arange(n), batch_size, shuffle=True, generator=g)
-        else:
-            out = _mixed(parts, [max(1, round(batch_size * base / k)) for k in sizes], g)
-        return _after_first(out, lambda: next_epoch(g))
+        block = int(torch.randint(0, FRESH_EPOCHS, (1,), generator=g))
+        first = block * per_epoch + int(rank) * per_rank
+        if len(scenes) == 1:  # one team size: the epoch as before team_sizes existed
+            ds = part(sizes[0], n, first)
+            return ds.batches(torch.arange(n), batch_size, shuffle=True, generator=g)
+        # several: size j's chunks sit at its own offset of a block L times as wide
+        parts = [part(k, m, first * len(sizes) * stride // per_rank + j * stride)
+                 for j, (k, m) in enumerate(zip(sizes, scenes, strict=True))]  # fmt: skip
+        return _mixed(parts, [max(1, round(batch_size * base / k)) for k in sizes], g)
 
-    batches.ahead = ahead  # type: ignore[attr-defined]
     return batches
-
-
-class _Ahead:
-    """The next epoch's fresh scenes (they need no model), labelled on one background thread
-    while this epoch trains. A job is used only for the exact scenes it was started for (keyed by
-    team size, scene count and first chunk), so an epoch is the same with or without it."""
-
-    def __init__(self) -> None:
-        self.pool: ThreadPoolExecutor | None = None
-        self.jobs: dict[tuple[int, int, int], Future] = {}
-        self.used = 0  # epochs' parts that came from a job (tests)
-
-    def start(self, makers: dict[tuple[int, int, int], Callable[[], Any]]) -> None:
-        """Start labelling ``makers``' scenes; jobs not yet taken are dropped."""
-        if self.pool is None:
-            self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="d2coplan-fresh")
-        self.jobs = {key: self.pool.submit(make) for key, make in makers.items()}
-
-    def take(self, key: tuple[int, int, int], make: Callable[[], Any]) -> Any:
-        """The scenes of ``key``: its job's result when one was started, else ``make()``."""
-        job = self.jobs.pop(key, None)
-        if job is None:
-            return make()
-        self.used += 1
-        return job.result()
-
-
-def _after_first(batches: Iterable, then: Callable[[], None]) -> Iterator:
-    """``batches`` as they are, calling ``then()`` once the first is drawn (the epoch's shuffle
-    is drawn by then) or, when there is none, at the end."""
-    it = iter(batches)
-    first = next(it, None)
-    then()
-    if first is not None:
-        yield first
-        yield from it
 
 
 def _mixed(parts: list[Any], sizes: list[int], g: torch.Generator):
