@@ -258,11 +258,14 @@ class D2CoPlan(nn.Module):
             h = F.relu(h)
         return h
 
+    def _input_parts(self) -> list[nn.Module]:
+        """The modules that turn a batch into the GNN's inputs: the encoder (and the edge module)."""
+        return [self.encoder] + ([self.edges] if self.edges is not None else [])
+
     def inputs_fixed(self) -> bool:
         """Whether the encoder and the edge module hold no state (no parameters, no persistent
         buffers): their outputs then depend on the batch alone (:meth:`fixed_inputs`)."""
-        parts = [self.encoder] + ([self.edges] if self.edges is not None else [])
-        return all(len(m.state_dict()) == 0 for m in parts)
+        return all(len(m.state_dict()) == 0 for m in self._input_parts())
 
     @torch.no_grad()
     def fixed_inputs(self, batch: Any) -> Any:
@@ -271,10 +274,10 @@ class D2CoPlan(nn.Module):
         batch scored every epoch skips them; :meth:`features` then gives the same bits."""
         if not self.inputs_fixed():
             raise ValueError("fixed_inputs needs an encoder and edge module without state")
-        was = self.encoder.training, None if self.edges is None else self.edges.training
-        self.encoder.train(False)
-        if self.edges is not None:
-            self.edges.train(False)
+        parts = self._input_parts()
+        modes = [m.training for m in parts]
+        for m in parts:
+            m.train(False)
         try:
             windows, pos = self.windows(batch), batch.pos
             out = batch.clone()
@@ -282,9 +285,8 @@ class D2CoPlan(nn.Module):
             if self.edges is not None and getattr(batch, "edge_attr", None) is None:
                 out.edge_attr = self.edges(windows, pos, batch.edge_index)
         finally:
-            self.encoder.train(was[0])
-            if self.edges is not None:
-                self.edges.train(bool(was[1]))
+            for m, mode in zip(parts, modes, strict=True):
+                m.train(mode)
         for key in ("local_window", "x"):
             if getattr(out, key, None) is not None:
                 del out[key]
