@@ -24,15 +24,11 @@ import torch
 
 from d2coplan.evaluation import baseline_policies
 from d2coplan.evaluation import closed_loop as cl
-from d2coplan.evaluation.scoring import paired_bootstrap
+from d2coplan.evaluation.scoring import format_interval, paired_bootstrap
 from d2coplan.experiments.closed_loop import imitation_policy, run_dg_threshold
 from d2coplan.planners import make_planner, read_planner
 from d2coplan.regimes.run import load_dmp
 from d2coplan.rl.belief import BeliefPolicy
-
-
-def _fmt(d: dict) -> str:
-    return f"{d['mean']:+.2f} [{d['low']:+.2f}, {d['high']:+.2f}]"
 
 
 def settings(text: str) -> list[tuple[int, int, bool]]:
@@ -84,7 +80,7 @@ def main(argv: list[str]) -> list[dict]:
             for o in others:
                 d = paired_bootstrap(per[f"chain{i}"] * scale, per[o] * scale)
                 rec["diff"][f"chain{i}-{o}"] = d
-                print(f"  chain{i} ({path}) - {o}: {_fmt(d)}")
+                print(f"  chain{i} ({path}) - {o}: {format_interval(d, 2)}")
         records.append(rec)
     if a.json:
         a.json.write_text(json.dumps(records, indent=1))

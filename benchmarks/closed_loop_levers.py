@@ -26,7 +26,7 @@ from pathlib import Path
 import torch
 
 from d2coplan.evaluation import closed_loop as cl
-from d2coplan.evaluation.scoring import paired_bootstrap
+from d2coplan.evaluation.scoring import format_interval, paired_bootstrap
 from d2coplan.experiments.closed_loop import imitation_policy
 from d2coplan.planners import read_planner
 from d2coplan.world import WorldConfig
@@ -49,10 +49,6 @@ class SpreadColocated(torch.nn.Module):
         order = torch.argsort(-logits, dim=-1, stable=True)
         td.set(("agents", "action"), order.gather(-1, rank[..., None]).squeeze(-1))
         return td
-
-
-def _fmt(d: dict) -> str:
-    return f"{d['mean']:+.2f} [{d['low']:+.2f}, {d['high']:+.2f}]"
 
 
 def main(argv: list[str]) -> None:
@@ -99,15 +95,15 @@ def main(argv: list[str]) -> None:
                    "vs_baseline": vs_base, "cpu_time_s": cpu}  # fmt: skip
             out.append(row)
             cpu_s = "" if cpu is None else f"  train cpu {cpu:.0f} s"
-            print(f"  {run.name:<16} {row['ratio']:6.2f}  - DG {_fmt(vs_dg)}  - baseline "
-                  f"{_fmt(vs_base)}{cpu_s}")  # fmt: skip
+            print(f"  {run.name:<16} {row['ratio']:6.2f}  - DG {format_interval(vs_dg, 2)}  - baseline "
+                  f"{format_interval(vs_base, 2)}{cpu_s}")  # fmt: skip
             if a.spread_colocated:
                 pol = SpreadColocated(imitation_policy(model, own, cov))
                 spread = rewards(pol, w=own).sum(1) * scale
                 row["spread"] = {"ratio": float(spread.mean()), "vs_dg": paired_bootstrap(spread, dg),
                                  "vs_run": paired_bootstrap(spread, mine)}  # fmt: skip
                 print(f"  {'  + spread':<16} {row['spread']['ratio']:6.2f}  - DG "
-                      f"{_fmt(row['spread']['vs_dg'])}  - the run {_fmt(row['spread']['vs_run'])}")  # fmt: skip
+                      f"{format_interval(row['spread']['vs_dg'], 2)}  - the run {format_interval(row['spread']['vs_run'], 2)}")  # fmt: skip
     if a.json:
         a.json.write_text(json.dumps(out, indent=1))
 
