@@ -44,6 +44,7 @@ from ..evaluation import (
     compare,
     episode_rewards,
     episode_targets,
+    format_interval,
     per_step_ratio,
 )
 from ..files import atomic_write_text
@@ -310,9 +311,7 @@ def markdown_table(results: list[dict[str, Any]], opts: ClosedLoopConfig) -> str
             cells.append(f"{m:.0f} ({'; '.join(parts)})" if parts else f"{m:.0f}")
         pairs = [(r["against"], o, d) for o, d in r.get("diff", {}).items()]
         pairs += [("imitation", o, d) for o, d in r.get("diff_imitation", {}).items()]
-        diffs = "; ".join(
-            f"{a}−{o}: {d['mean']:+.2f} [{d['low']:+.2f}, {d['high']:+.2f}]" for a, o, d in pairs
-        )
+        diffs = "; ".join(f"{a}−{o}: {format_interval(d, 2)}" for a, o, d in pairs)
         lines.append(f"| {r['setting']} | " + " | ".join(cells) + f" | {diffs} |")
     return "\n".join(lines)
 

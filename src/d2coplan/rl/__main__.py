@@ -15,6 +15,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ..config.run_files import check_resume_config, restore_run_files
 from ..configs import config_dir, register_configs
+from ..evaluation import format_interval
 from ..hydra_config import check_known_keys
 from ..nn import deterministic_kernels, flush_denormals
 from ..paths import resolve_checkpoint, resolve_path
@@ -56,7 +57,7 @@ def main(cfg: DictConfig) -> float:
         c = ev["ceiling"]
         print(f"every target covered: {c['targets']:.1f} ({c['ratio']:.1f} % of expert)")
     for name, d in ev.get("diff", {}).items():
-        print(f"rl - {name}: {d['mean']:+.2f} [{d['low']:+.2f}, {d['high']:+.2f}] expert points")
+        print(f"rl - {name}: {format_interval(d, 2)} expert points")
     print(f"metrics: {out / METRICS}", flush=True)
     return float(ev.get("mean", {}).get("rl", float("nan")))
 

@@ -16,6 +16,7 @@ from typing import Any
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
+from ...evaluation import format_interval
 from ...files import atomic_write_text
 from ...paths import resolve_path
 
@@ -135,8 +136,7 @@ def interval_table(rows: list[dict[str, Any]], baseline: str = "dg") -> str:
         cells = []
         for t in cols:
             iv = _cell(r, t, key)
-            cells.append("-" if iv is None else
-                         f"{iv['mean']:+.2f} [{iv['low']:+.2f}, {iv['high']:+.2f}]")  # fmt: skip
+            cells.append("-" if iv is None else format_interval(iv, 2))
         lines.append(f"| {_fmt(axis, r['train'])} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
