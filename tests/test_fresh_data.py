@@ -106,3 +106,55 @@ def test_team_sizes_give_each_size_an_equal_share_of_expert_labelled_robots() ->
     assert sizes != sorted(sizes)  # the sizes are interleaved, not one after the other
     again = list(fresh_batches(WORLD, data, 4)(torch.Generator().manual_seed(9)))
     assert all(torch.equal(a.pos, b.pos) for a, b in zip(batches, again, strict=True))
+
+
+def _all(batches) -> list[torch.Tensor]:
+    out = []
+    for b in batches:
+        out += [b.local_window, b.y, b.pos] + (
+            [b.gain] if getattr(b, "gain", None) is not None else []
+        )
+    return out
+
+
+def test_epochs_labelled_ahead_in_a_worker_are_the_epochs_labelled_in_line(monkeypatch) -> None:
+    """The next epoch's fresh scenes labelled in the worker process (``data.prefetch``) give the
+    same batches bit for bit, epoch after epoch, with DAgger-style rollouts and with several team
+    sizes; a job is used only for the scenes it was started for (a restored generator)."""
+    import d2coplan.pipeline.fresh as fresh
+
+    monkeypatch.setattr(fresh, "MIN_SCENES", 1)  # these tiny epochs too
+    dg_rollouts = {"rollout_fraction": 0.5, "rollout_steps": 2, "rollout_policy": "dg",
+                   "rollout_covered_once": False, "cost_to_go_horizon": 0}  # fmt: skip
+    for extra in ({}, {"team_sizes": [2, 4]}):
+        data = SimpleNamespace(**{**vars(DATA), **dg_rollouts, **extra})
+        line = fresh_batches(WORLD, SimpleNamespace(**vars(data), prefetch=False), 4, gains=True)
+        ahead = fresh_batches(WORLD, SimpleNamespace(**vars(data), prefetch=True), 4, gains=True)
+        try:
+            g_line, g_ahead = torch.Generator().manual_seed(2), torch.Generator().manual_seed(2)
+            for _ in range(3):
+                want, got = _all(line(g_line)), _all(ahead(g_ahead))
+                assert len(want) == len(got)
+                assert all(torch.equal(a, b) for a, b in zip(want, got, strict=True))
+            parts = 1 if not extra else 2
+            assert line.ahead.used == 0 and ahead.ahead.used == 2 * parts  # epochs 2, 3 ahead
+            # a resumed run restores an older generator: the job started for epoch 4 is not used
+            again = _all(ahead(torch.Generator().manual_seed(2)))
+            first = _all(line(torch.Generator().manual_seed(2)))
+            assert all(torch.equal(a, b) for a, b in zip(again, first, strict=True))
+            assert ahead.ahead.used == 2 * parts and not ahead.ahead.failed
+        finally:
+            ahead.close()
+
+
+def test_a_failing_worker_falls_back_to_labelling_in_line(monkeypatch) -> None:
+    """A job the worker cannot run (here: a bad world) is labelled in line: the epoch is the same."""
+    from d2coplan.pipeline.ahead import Ahead
+
+    ahead = Ahead()
+    try:
+        ahead.start({"k": {"config": "not a world", "n_scenes": 3, "n_robots": 2}})
+        made = ahead.take("k", lambda: "in line")
+        assert made == "in line" and ahead.used == 0 and not ahead.failed
+    finally:
+        ahead.close()
