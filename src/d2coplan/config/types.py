@@ -32,7 +32,6 @@ class DataConfig:
     rollout_covered_once: bool = False  # rollout states hold only the targets not yet covered
     cost_to_go_horizon: int = 0  # > 0: one robot per rollout state labelled by H-step cost-to-go
     team_sizes: list[int] | None = None  # fresh scenes of these team sizes (equal robot shares)
-    prefetch: bool = True  # label the next epoch's fresh scenes in a worker process meanwhile
 
     def __post_init__(self) -> None:
         f = self.rollout_fraction

@@ -4,7 +4,6 @@ states of closed-loop rollouts (DAgger, ``data.rollout_fraction``), cost-to-go l
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
 import torch
@@ -12,7 +11,6 @@ import torch
 from ..data import generate, labelled_states, rollout_policy, rollout_states
 from ..seeds import BLOCK, stream_generator
 from ..world import WorldConfig
-from .ahead import MIN_SCENES, Ahead
 
 FRESH_EPOCHS = 1 << 16
 """Distinct epochs of fresh scenes before their seed stream repeats (2**16 x chunks per epoch)."""
@@ -49,12 +47,6 @@ def fresh_batches(
     stream ``dagger`` at the same block); the rest are fresh scenes as above. With
     ``data.cost_to_go_horizon`` H > 0 one robot of each rollout state is labelled by its
     cost-to-go over H Expert steps (:mod:`d2coplan.data.cost_to_go`).
-
-    ``data.prefetch`` (one rank, at least :data:`~d2coplan.pipeline.ahead.MIN_SCENES` of them): once
-    an epoch's shuffle is drawn, the next epoch's fresh scenes (those that need no model) are
-    labelled in a worker process while this epoch trains (:class:`~d2coplan.pipeline.ahead.Ahead`);
-    the epochs are the same bit for bit either way. The returned function's ``close()`` stops the
-    worker (the trainer calls it when it is done).
     """
 
     n, chunk = int(data.fresh_per_epoch) // int(world_size), int(data.chunk)
@@ -77,16 +69,10 @@ def fresh_batches(
     scenes = [n] if sizes == [base] else [max(1, round(n * base / (k * len(sizes)))) for k in sizes]
     stride = max(-(-m // chunk) for m in scenes)  # chunks of one size's part
 
-    ahead = Ahead()
-
-    def job(k: int, m: int, first: int) -> dict[str, Any]:  # the model-free part: new scenes
-        return dict(config=world, n_scenes=m - round(m * frac), n_robots=k, seed=int(data.seed),
-                    chunk=chunk, progress=False, purpose="fresh_data", first_chunk=first,
-                    gains=gains)  # fmt: skip
-
     def part(k: int, m: int, first: int) -> Any:
         n_roll = round(m * frac)
-        ds = ahead.take((k, m, first), lambda: generate(**job(k, m, first)))
+        ds = generate(world, m - n_roll, k, seed=int(data.seed), chunk=chunk, progress=False,
+                      purpose="fresh_data", first_chunk=first, gains=gains)  # fmt: skip
         if n_roll:
             gen = stream_generator("dagger", int(data.seed), first % BLOCK)
             states = rollout_states(world, rollout_policy(who, world, model, device), n_roll, k,
@@ -96,46 +82,18 @@ def fresh_batches(
                                            bool(data.rollout_covered_once)))  # fmt: skip
         return ds
 
-    def keys(g: torch.Generator) -> list[tuple[int, int, int]]:  # draws the epoch's block
-        first = int(torch.randint(0, FRESH_EPOCHS, (1,), generator=g)) * per_epoch
-        first += int(rank) * per_rank
-        if len(scenes) == 1:  # one team size: the epoch as before team_sizes existed
-            return [(sizes[0], n, first)]
-        # several: size j's chunks sit at its own offset of a block L times as wide
-        return [(k, m, first * len(sizes) * stride // per_rank + j * stride)
-                for j, (k, m) in enumerate(zip(sizes, scenes, strict=True))]  # fmt: skip
-
-    worth = any(m - round(m * frac) >= MIN_SCENES for m in scenes)
-    prefetch = bool(getattr(data, "prefetch", False)) and int(world_size) == 1 and worth
-
-    def next_epoch(g: torch.Generator) -> None:  # once this epoch's shuffle is drawn
-        peek = torch.Generator()
-        peek.set_state(g.get_state())  # g itself is not touched
-        todo = [key for key in keys(peek) if job(*key)["n_scenes"] >= MIN_SCENES]
-        ahead.start({key: job(*key) for key in todo})
-
     def batches(g: torch.Generator):
-        parts = [part(*key) for key in keys(g)]
-        if len(parts) == 1:
-            out = parts[0].batches(torch.arange(n), batch_size, shuffle=True, generator=g)
-        else:
-            out = _mixed(parts, [max(1, round(batch_size * base / k)) for k in sizes], g)
-        return _after_first(out, lambda: next_epoch(g)) if prefetch else out
+        block = int(torch.randint(0, FRESH_EPOCHS, (1,), generator=g))
+        first = block * per_epoch + int(rank) * per_rank
+        if len(scenes) == 1:  # one team size: the epoch as before team_sizes existed
+            ds = part(sizes[0], n, first)
+            return ds.batches(torch.arange(n), batch_size, shuffle=True, generator=g)
+        # several: size j's chunks sit at its own offset of a block L times as wide
+        parts = [part(k, m, first * len(sizes) * stride // per_rank + j * stride)
+                 for j, (k, m) in enumerate(zip(sizes, scenes, strict=True))]  # fmt: skip
+        return _mixed(parts, [max(1, round(batch_size * base / k)) for k in sizes], g)
 
-    batches.ahead = ahead  # type: ignore[attr-defined]
-    batches.close = ahead.close  # type: ignore[attr-defined]
     return batches
-
-
-def _after_first(batches: Iterable, then: Callable[[], None]) -> Iterator:
-    """``batches`` as they are, calling ``then()`` once the first is drawn (the epoch's shuffle
-    is drawn by then) or, when there is none, at the end."""
-    it = iter(batches)
-    first = next(it, None)
-    then()
-    if first is not None:
-        yield first
-        yield from it
 
 
 def _mixed(parts: list[Any], sizes: list[int], g: torch.Generator):

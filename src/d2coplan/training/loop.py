@@ -73,8 +73,7 @@ class Trainer:
         model: the module whose ``state_dict`` is checkpointed (may hold frozen parts).
         loss_fn: ``loss_fn(batch) -> (mean loss, n_correct, n_total)``.
         train_batches: ``train_batches(generator) -> iterable of batches``; shuffle with the
-            generator it is given (it is saved and restored on resume). Its ``close()``, where it
-            has one, is called when training ends.
+            generator it is given (it is saved and restored on resume).
         val_batches: ``val_batches() -> iterable of batches``; scored in eval mode, no grad.
         options: :class:`~d2coplan.training.TrainConfig`.
         out_dir: where ``best.pt``, ``last.pt`` and the logs go (``None``: keep nothing on disk).
@@ -316,9 +315,6 @@ class Trainer:
                     cb(epoch, record)
         finally:
             bar.close()
-            close = getattr(self.train_batches, "close", None)  # e.g. a labelling worker
-            if callable(close):
-                close()
         if best["model"] is not None:
             self.model.load_state_dict(best["model"])
         return FitResult(

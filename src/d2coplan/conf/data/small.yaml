@@ -15,4 +15,3 @@ rollout_steps: 20  # episode length T of those rollouts (every visited state is 
 rollout_policy: planner  # who drives the rollouts: planner (the model being trained: DAgger) | expert | dg
 rollout_covered_once: false  # rollout states keep only the targets not covered yet in their episode
 cost_to_go_horizon: 0  # > 0: one robot per rollout state is labelled by its cost-to-go over H Expert steps (AggreVaTe)
-prefetch: true  # the next epoch's fresh scenes (those that need no model) are labelled in a worker process while this epoch trains; the same bits
