@@ -2,7 +2,8 @@
 on the closed-loop benchmark's seeded episodes, with paired bootstrap intervals.
 
     python benchmarks/closed_loop_levers.py RUN_BASE RUN_A [RUN_B ...] [--robots 4 10 20 50]
-        [--episodes 64] [--steps 20] [--seed 777] [--covered-once] [--json out.json]
+        [--episodes 64] [--steps 20] [--seed 777] [--covered-once] [--spread-colocated]
+        [--lone-greedy] [--json out.json]
 
 Every run is scored on the same episodes (static targets; ``--covered-once`` for the saturating
 variant); each line gives the run's coverage in % of the per-step Expert, its difference to DG and
@@ -11,7 +12,10 @@ episodes. CPU time of the run's training (``metrics.json`` ``cpu_time_s``) is pr
 so levers are compared at their cost. ``--spread-colocated`` also scores every run with an
 inference-time rule (not in the library): robots that share a cell take distinct actions, robot
 ``i`` its ``r``-th best by its logits, ``r`` = the robots of lower id in its cell (merged robots
-have the same inputs, hence the same logits, and would otherwise stay merged). A run trained with another ``world.graph_shift`` (e.g.
+have the same inputs, hence the same logits, and would otherwise stay merged). ``--lone-greedy``
+scores a second rule (not in the library): a robot that hears no neighbour takes the action whose
+footprint holds most targets of its own input window (the window minus what the team covered),
+lowest action on ties, what DG does for a lone robot. A run trained with another ``world.graph_shift`` (e.g.
 ``degree``) is scored with its own shift: the scenes, DG and the Expert do not read it.
 """
 
@@ -29,7 +33,7 @@ from d2coplan.evaluation import closed_loop as cl
 from d2coplan.evaluation.scoring import format_interval, paired_bootstrap
 from d2coplan.experiments.closed_loop import imitation_policy
 from d2coplan.planners import read_planner
-from d2coplan.world import WorldConfig
+from d2coplan.world import WorldConfig, to_edge_index
 
 
 class SpreadColocated(torch.nn.Module):
@@ -51,6 +55,27 @@ class SpreadColocated(torch.nn.Module):
         return td
 
 
+class LoneGreedy(torch.nn.Module):
+    """``policy`` with every robot that hears no neighbour on its own greedy action (module doc)."""
+
+    def __init__(self, policy, model) -> None:
+        super().__init__()
+        self.policy, self.counts = policy, model.encoder.counts
+
+    def forward(self, td):
+        td = self.policy(td)
+        win = td["agents", "window"]
+        if ("agents", "covered_window") in td.keys(include_nested=True):
+            win = win & ~td["agents", "covered_window"]
+        lead, n, w = win.shape[:-3], win.shape[-3], win.shape[-1]
+        flat = win.reshape(-1, 1, w, w).float()
+        best = self.counts.forward_window(flat)[:, :5].argmax(1).view(*lead, n)
+        edge_index, _ = to_edge_index(td["agents", "graph_shift"].reshape(-1, n, n))
+        lone = torch.bincount(edge_index[1], minlength=flat.shape[0]).view(*lead, n) == 0
+        td.set(("agents", "action"), torch.where(lone, best, td["agents", "action"]))
+        return td
+
+
 def main(argv: list[str]) -> None:
     """Score the runs and print one line per (team size, run)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -62,6 +87,7 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--covered-once", action="store_true")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--spread-colocated", action="store_true", help="also score the spread rule")
+    ap.add_argument("--lone-greedy", action="store_true", help="also score the lone-robot rule")
     a = ap.parse_args(argv)
     torch.set_num_threads(1)
     world = WorldConfig()
@@ -97,13 +123,15 @@ def main(argv: list[str]) -> None:
             cpu_s = "" if cpu is None else f"  train cpu {cpu:.0f} s"
             print(f"  {run.name:<16} {row['ratio']:6.2f}  - DG {format_interval(vs_dg, 2)}  - baseline "
                   f"{format_interval(vs_base, 2)}{cpu_s}")  # fmt: skip
-            if a.spread_colocated:
-                pol = SpreadColocated(imitation_policy(model, own, cov))
-                spread = rewards(pol, w=own).sum(1) * scale
-                row["spread"] = {"ratio": float(spread.mean()), "vs_dg": paired_bootstrap(spread, dg),
-                                 "vs_run": paired_bootstrap(spread, mine)}  # fmt: skip
-                print(f"  {'  + spread':<16} {row['spread']['ratio']:6.2f}  - DG "
-                      f"{format_interval(row['spread']['vs_dg'], 2)}  - the run {format_interval(row['spread']['vs_run'], 2)}")  # fmt: skip
+            rules = {"spread": SpreadColocated} if a.spread_colocated else {}
+            if a.lone_greedy:
+                rules["lone"] = lambda p, m=model: LoneGreedy(p, m)
+            for name, rule in rules.items():
+                got = rewards(rule(imitation_policy(model, own, cov)), w=own).sum(1) * scale
+                row[name] = {"ratio": float(got.mean()), "vs_dg": paired_bootstrap(got, dg),
+                             "vs_run": paired_bootstrap(got, mine)}  # fmt: skip
+                print(f"  {'  + ' + name:<16} {row[name]['ratio']:6.2f}  - DG "
+                      f"{format_interval(row[name]['vs_dg'], 2)}  - the run {format_interval(row[name]['vs_run'], 2)}")  # fmt: skip
     if a.json:
         a.json.write_text(json.dumps(out, indent=1))
 
