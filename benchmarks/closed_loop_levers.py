@@ -32,8 +32,9 @@ import torch
 from d2coplan.evaluation import closed_loop as cl
 from d2coplan.evaluation.scoring import format_interval, paired_bootstrap
 from d2coplan.experiments.closed_loop import imitation_policy
+from d2coplan.nn import FootprintCounts
 from d2coplan.planners import read_planner
-from d2coplan.world import WorldConfig, to_edge_index
+from d2coplan.world import N_ACTIONS, WorldConfig, to_edge_index
 
 
 class SpreadColocated(torch.nn.Module):
@@ -58,9 +59,10 @@ class SpreadColocated(torch.nn.Module):
 class LoneGreedy(torch.nn.Module):
     """``policy`` with every robot that hears no neighbour on its own greedy action (module doc)."""
 
-    def __init__(self, policy, model) -> None:
+    def __init__(self, policy, world: WorldConfig) -> None:
         super().__init__()
-        self.policy, self.counts = policy, model.encoder.counts
+        self.policy = policy
+        self.counts = FootprintCounts(world.step, world.sensing_range)  # any planner's window
 
     def forward(self, td):
         td = self.policy(td)
@@ -69,7 +71,7 @@ class LoneGreedy(torch.nn.Module):
             win = win & ~td["agents", "covered_window"]
         lead, n, w = win.shape[:-3], win.shape[-3], win.shape[-1]
         flat = win.reshape(-1, 1, w, w).float()
-        best = self.counts.forward_window(flat)[:, :5].argmax(1).view(*lead, n)
+        best = self.counts.forward_window(flat)[:, :N_ACTIONS].argmax(1).view(*lead, n)
         edge_index, _ = to_edge_index(td["agents", "graph_shift"].reshape(-1, n, n))
         lone = torch.bincount(edge_index[1], minlength=flat.shape[0]).view(*lead, n) == 0
         td.set(("agents", "action"), torch.where(lone, best, td["agents", "action"]))
@@ -125,7 +127,7 @@ def main(argv: list[str]) -> None:
                   f"{format_interval(vs_base, 2)}{cpu_s}")  # fmt: skip
             rules = {"spread": SpreadColocated} if a.spread_colocated else {}
             if a.lone_greedy:
-                rules["lone"] = lambda p, m=model: LoneGreedy(p, m)
+                rules["lone"] = lambda p, w=own: LoneGreedy(p, w)
             for name, rule in rules.items():
                 got = rewards(rule(imitation_policy(model, own, cov)), w=own).sum(1) * scale
                 row[name] = {"ratio": float(got.mean()), "vs_dg": paired_bootstrap(got, dg),
