@@ -366,6 +366,54 @@ def test_frozen_restarts_keep_the_lowest_validation_loss(data, tmp_path: Path) -
         dataclasses.replace(ctx.options, restarts=0)
 
 
+def test_frozen_restart_pick_by_episodes_keeps_the_chain_covering_most(data, tmp_path) -> None:
+    """restart_pick=episodes scores each restart's chain with the context's score_chain on the
+    regime's world, team size and pick_* episodes, and keeps the highest score: that restart's
+    best.pt, whose chain covers exactly its recorded score when scored again. (At this scale the
+    three chains cover alike, so a bonus per restart, 0 / 1000 / 500, makes restart 1 the best.)"""
+    from d2coplan.experiments.dmp import chain_coverage
+
+    calls = []
+
+    def score(world, planner, dmp, *args):
+        calls.append((world, args))
+        return chain_coverage(world, planner, dmp, *args) + (0.0, 1000.0, 500.0)[len(calls) - 1]
+
+    one = _ctx(data, tmp_path / "one", "frozen")
+    planner = pretrain_planner(one)
+    ctx = _ctx(data, tmp_path / "three", "frozen", score_chain=score)
+    ctx.options = dataclasses.replace(
+        ctx.options, restarts=3, restart_pick="episodes", pick_episodes=3, pick_steps=4, pick_seed=5
+    )
+    ctx.pretrained_planner = planner
+    kept = REGIMES["frozen"].build(ctx)
+    stage = ctx.stages["action_train"]
+    scores = stage["pick_coverage"]
+    assert len(scores) == 3 and stage["restart_pick"] == "episodes"
+    assert calls == [(ctx.world, (N_ROBOTS, 4, 3, 5))] * 3
+    r = 1
+    assert stage["restart"] == r and scores[1] > max(scores[0], scores[2])
+    best = read_checkpoint(tmp_path / "three" / f"action_train_restart{r}" / "best.pt", "best")
+    model = best["state"]["model"]
+    assert all(torch.equal(v, model[f"dmp.{k}"]) for k, v in kept.dmp.state_dict().items())
+    assert chain_coverage(ctx.world, planner, kept.dmp, N_ROBOTS, 4, 3, 5) == scores[r] - 1000
+    assert scores[0] > 0
+
+
+def test_frozen_restart_pick_by_episodes_refuses_a_context_without_a_scorer(data, tmp_path) -> None:
+    """Without score_chain the regime refuses before training anything; a bad pick is named."""
+    ctx = _ctx(data, tmp_path / "none", "frozen")
+    ctx.options = dataclasses.replace(ctx.options, restarts=2, restart_pick="episodes")
+    ctx.pretrained_planner = _planner()
+    with pytest.raises(ValueError, match="restart_pick=episodes with regime.restarts=2 needs"):
+        REGIMES["frozen"].build(ctx)
+    assert not (tmp_path / "none").exists()  # nothing trained
+    with pytest.raises(ValueError, match=r"restart_pick='best' is unknown; allowed: \['val_loss'"):
+        dataclasses.replace(ctx.options, restart_pick="best")
+    with pytest.raises(ValueError, match=r"regime.pick_episodes=0 is out of range"):
+        dataclasses.replace(ctx.options, pick_episodes=0)
+
+
 def test_dg_threshold_is_the_best_on_validation_episodes(data, tmp_path: Path) -> None:
     """With regime.dg_thresholds, DMP + DG's threshold is the listed value under which DG on the
     DMP's belief covers the most validation targets (brute force over the list), and the test

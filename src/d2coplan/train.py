@@ -26,6 +26,7 @@ from .config.run_files import check_resume_config, restore_run_files
 from .configs import config_dir, register_configs
 from .evaluation import format_table
 from .experiments.closed_loop import train_line
+from .experiments.dmp import chain_coverage
 from .hydra_config import (
     check_checkpoint,
     check_planner,
@@ -79,7 +80,7 @@ def _main(cfg: DictConfig, run, out: Path, main_rank: bool) -> float:
                 world, run.planner, run.data, run.train, out, run.seed, run.device
             )
         else:
-            metrics = run_regime(run, out)
+            metrics = run_regime(run, out, score_chain=chain_coverage)
     except ValueError as err:
         if run.train.resume and "cannot resume" in str(err) and first is not None:
             restore_first_config(out, first)  # the refused run leaves the original config

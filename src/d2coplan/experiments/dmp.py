@@ -27,11 +27,13 @@ import torch
 from matplotlib.figure import Figure
 
 from ..config.loader import compose_config, override, patched
-from ..evaluation import paired_bootstrap
+from ..evaluation import episode_rewards, paired_bootstrap
 from ..files import atomic_write_text
 from ..mappers import DMPMapperConfig
 from ..pipeline import config_context, starting_planner, world_of
 from ..regimes import REGIMES, RegimeConfig, pretrain_planner, run_context
+from ..world import WorldConfig
+from .closed_loop import imitation_policy
 
 if TYPE_CHECKING:
     from ..config.types import Config
@@ -106,7 +108,28 @@ def regime_context(
     mapper = config.mapper
     if not isinstance(mapper, DMPMapperConfig):  # e.g. evaluate=dmp with mapper=oracle
         mapper = DMPMapperConfig()
-    return config_context(config, world, regime, mapper, output_dir, data, pretrained)
+    return config_context(
+        config, world, regime, mapper, output_dir, data, pretrained, chain_coverage
+    )
+
+
+def chain_coverage(
+    world: WorldConfig,
+    planner: torch.nn.Module,
+    dmp: torch.nn.Module,
+    n_robots: int,
+    steps: int,
+    episodes: int,
+    seed: int,
+) -> float:
+    """Mean targets per episode that the chain (``dmp`` -> ``planner``, greedy, as
+    ``experiment=closed_loop`` runs it) covers over ``episodes`` seeded episodes of ``steps`` steps
+    on ``world`` (no ``covered_once``): ``regime.restart_pick=episodes``'s score. The global RNG is
+    left as it was."""
+    with torch.random.fork_rng(devices=[]):
+        policy = imitation_policy(planner, world, False, dmp)
+        per = episode_rewards(world, policy, n_robots, steps, False, episodes, seed)
+    return float(per.sum(1).mean())
 
 
 def _boxplot(ax, data: dict[str, list[float]], title: str) -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -78,9 +79,11 @@ def config_context(
     output_dir: str | Path,
     data: Any = None,
     pretrained: nn.Module | None = None,
+    score_chain: Callable[..., float] | None = None,
 ) -> RegimeContext:
     """The :class:`~d2coplan.regimes.RegimeContext` of ``regime`` and ``mapper`` on the run's
-    planner (built fresh on ``world``), train config, seed and device."""
+    planner (built fresh on ``world``), train config, seed and device (``score_chain``: see
+    :attr:`~d2coplan.regimes.RegimeContext.score_chain`)."""
     planner = cfg.planner
     return make_context(
         world,
@@ -93,11 +96,18 @@ def config_context(
         device=resolve_device(str(cfg.device)),
         data=data,
         pretrained_planner=pretrained,
+        score_chain=score_chain,
     )
 
 
-def run_regime(cfg: Any, output_dir: str | Path, data: Any = None) -> dict[str, Any]:
-    """``python -m d2coplan.train mapper=dmp regime=<name>``: train, score, write ``metrics.json``."""
+def run_regime(
+    cfg: Any,
+    output_dir: str | Path,
+    data: Any = None,
+    score_chain: Callable[..., float] | None = None,
+) -> dict[str, Any]:
+    """``python -m d2coplan.train mapper=dmp regime=<name>``: train, score, write ``metrics.json``
+    (``score_chain``: a chain's closed-loop coverage, for ``regime.restart_pick=episodes``)."""
     if distributed.requested_world_size() > 1:
         raise ValueError(
             f"mapper={cfg.mapper.name} trains in one process; data-parallel training "
@@ -109,7 +119,9 @@ def run_regime(cfg: Any, output_dir: str | Path, data: Any = None) -> dict[str, 
     pretrained, source = starting_planner(cfg, world)
     if cfg.train.threads:
         torch.set_num_threads(int(cfg.train.threads))
-    ctx = config_context(cfg, world, cfg.regime, cfg.mapper, output_dir, data, pretrained)
+    ctx = config_context(
+        cfg, world, cfg.regime, cfg.mapper, output_dir, data, pretrained, score_chain
+    )
     metrics, _, per = run_context(ctx)
     metrics["pretrained_planner"] = source
     ci = paired_bootstrap(per["dmp_d2coplan"], per["dmp_dg"], seed=int(cfg.seed))

@@ -121,6 +121,10 @@ class RegimeContext:
     resume: bool = False
     device: torch.device = field(default_factory=lambda: torch.device("cpu"))
     pretrained_planner: nn.Module | None = None  # reused instead of pre-training
+    # (world, planner, dmp, n_robots, steps, episodes, seed) -> the chain's mean episode coverage
+    # in closed loop: regime=frozen's restart_pick=episodes (given by the entry point, which may
+    # import the closed-loop policies; this layer may not)
+    score_chain: Callable[..., float] | None = None
     timings: dict[str, float] = field(default_factory=dict)
     stages: dict[str, dict[str, Any]] = field(default_factory=dict)
 

@@ -44,8 +44,10 @@ def make_context(
     device: torch.device | str = "cpu",
     data: MovingDataset | None = None,
     pretrained_planner: nn.Module | None = None,
+    score_chain: Callable[..., float] | None = None,
 ) -> RegimeContext:
-    """A :class:`RegimeContext` from typed parts; ``data`` reuses an already loaded dataset."""
+    """A :class:`RegimeContext` from typed parts; ``data`` reuses an already loaded dataset,
+    ``score_chain`` scores a chain in closed loop (:attr:`RegimeContext.score_chain`)."""
 
     world = moving_config(world)
     train = train or TrainConfig(progress=False)
@@ -79,6 +81,7 @@ def make_context(
         resume=bool(train.resume),
         device=torch.device(device),
         pretrained_planner=None if pretrained_planner is None else pretrained_planner.to(device),
+        score_chain=score_chain,
     )
     ctx.timings["data_s"] = time.perf_counter() - t0
     return ctx

@@ -35,7 +35,11 @@ action_train:  # DMP through the frozen planner (paper: 5 episodes of 20 robots,
   lr_min: 1.0e-6  # learning rate at the last epoch
   train_scenes: 48  # first k training episodes only (paper: 5)
   val_scenes: 32  # first k validation episodes only
-restarts: 3  # DMP initialisations (action_train each, seeds seed + 1 + r); the one with the lowest validation loss is kept (measured: one initialisation gave the chain 854.6 to 879.4 targets over 4 seeds, tracking its validation loss)
+restarts: 3  # DMP initialisations (action_train each, seeds seed + 1 + r); one is kept by restart_pick (measured: one initialisation gave the chain 854.6 to 879.4 targets over 4 seeds)
+restart_pick: episodes  # val_loss: the lowest validation loss | episodes: the chain covering most over pick_episodes seeded closed-loop episodes (moving, regime.data.n_robots robots; measured over episodes, N = 20: chain - DG +3.54 / +3.15 / +3.21 for seeds 0 / 1 / 2, against +3.54 / +3.25 / +1.09 by val_loss: docs/results.md)
+pick_episodes: 32  # restart_pick=episodes: validation episodes per restart (about 12 s each at 20 robots on 2 cores)
+pick_steps: 20  # restart_pick=episodes: steps per episode
+pick_seed: 4242  # restart_pick=episodes: their seed (the closed-loop benchmark's is 777)
 dg_thresholds: [0.1, 0.2, 0.3, 0.4, 0.5]  # DMP + DG's belief threshold: the one covering most on the validation episodes (this DMP learns to feed the planner, not occupancy: at 0.5 DG's belief was empty for some seeds)
 eval_scenes: null  # test episodes scored (null: the whole test split)
 eval_batch_size: 16  # episodes per planner call while scoring
