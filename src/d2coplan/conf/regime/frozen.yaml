@@ -37,7 +37,7 @@ action_train:  # DMP through the frozen planner (paper: 5 episodes of 20 robots,
   val_scenes: 32  # first k validation episodes only
 restarts: 3  # DMP initialisations (action_train each, seeds seed + 1 + r); one is kept by restart_pick (measured: one initialisation gave the chain 854.6 to 879.4 targets over 4 seeds)
 restart_pick: episodes  # val_loss: the lowest validation loss | episodes: the chain covering most over pick_episodes seeded closed-loop episodes (moving, regime.data.n_robots robots; measured over episodes, N = 20: chain - DG +3.54 / +3.15 / +3.21 for seeds 0 / 1 / 2, against +3.54 / +3.25 / +1.09 by val_loss: docs/results.md)
-pick_episodes: 32  # restart_pick=episodes: validation episodes per restart (about 12 s each at 20 robots on 2 cores)
+pick_episodes: 32  # restart_pick=episodes: validation episodes per restart (about 6 s per restart at 20 robots, 2 threads: 18 s of the card's 8 min 26 s)
 pick_steps: 20  # restart_pick=episodes: steps per episode
 pick_seed: 4242  # restart_pick=episodes: their seed (the closed-loop benchmark's is 777)
 dg_thresholds: [0.1, 0.2, 0.3, 0.4, 0.5]  # DMP + DG's belief threshold: the one covering most on the validation episodes (this DMP learns to feed the planner, not occupancy: at 0.5 DG's belief was empty for some seeds)
