@@ -69,20 +69,17 @@ def picks_by_episodes(ctx: RegimeContext) -> bool:
     return True
 
 
-def pick_scores(ctx: RegimeContext, planner: torch.nn.Module, dmps: list) -> list[float] | None:
-    """Each restart's chain coverage (mean targets per validation episode) when the restart is
-    picked on episodes, else ``None``."""
+def pick_scores(ctx: RegimeContext, planner: torch.nn.Module, dmps: list) -> list[float]:
+    """Each restart's chain coverage: mean targets per validation episode (``restart_pick=episodes``,
+    scored by the context's ``score_chain``)."""
     o = ctx.options
-    if not picks_by_episodes(ctx):
-        return None
-    n = int(ctx.data.n_robots)
-    args = (n, int(o.pick_steps), int(o.pick_episodes), int(o.pick_seed))
+    args = (int(ctx.data.n_robots), int(o.pick_steps), int(o.pick_episodes), int(o.pick_seed))
     return [float(ctx.score_chain(ctx.world, planner, d, *args)) for d in dmps]
 
 
 def train(ctx: RegimeContext) -> Trained:
     """Planner pre-trained (or given) then frozen; DMP parameters only <- the action loss."""
-    picks_by_episodes(ctx)  # a missing scorer fails here, before any training
+    by_episodes = picks_by_episodes(ctx)  # a missing scorer fails here, before any training
     planner = ctx.pretrained_planner
     if planner is None:
         if ctx.options.pretrain is None:
@@ -107,18 +104,18 @@ def train(ctx: RegimeContext) -> Trained:
             train_modules=[chain.dmp],
         )
         runs.append((result.best_val_loss, chain.dmp, ctx.stages[name]))
-    scores = pick_scores(ctx, planner, [d for _, d, _ in runs])
-    if scores is None:  # the lowest validation loss (the first on a tie)
-        best = min(range(len(runs)), key=lambda i: runs[i][0])
-    else:  # the most covered targets (the first on a tie)
+    if by_episodes:  # the most covered targets (the first on a tie)
+        scores = pick_scores(ctx, planner, [d for _, d, _ in runs])
         best = max(range(len(runs)), key=lambda i: scores[i])
+    else:  # the lowest validation loss (the first on a tie)
+        best = min(range(len(runs)), key=lambda i: runs[i][0])
     if ctx.options.restarts > 1:  # the kept restart's record is the stage's (metrics.json)
         ctx.stages["action_train"] = {
             **runs[best][2],
             "restart": best,
             "restarts": ctx.options.restarts,
-            "restart_pick": ctx.options.restart_pick if scores is not None else "val_loss",
+            "restart_pick": "episodes" if by_episodes else "val_loss",
         }
-        if scores is not None:
+        if by_episodes:
             ctx.stages["action_train"]["pick_coverage"] = scores
     return Trained(runs[best][1], planner)
