@@ -16,13 +16,13 @@ import argparse
 import json
 from pathlib import Path
 
+from d2coplan.paths import METRICS_FILE
+from d2coplan.rl.report import eval_points
+
 
 def eval_curve(run: Path) -> list[tuple[int, float]]:
     """``(iteration, greedy episode coverage)`` pairs of a run's ``metrics.json``."""
-    history = json.loads((run / "metrics.json").read_text())["history"]
-    return [
-        (int(h["iteration"]), float(h["eval_coverage"])) for h in history if "eval_coverage" in h
-    ]
+    return eval_points(json.loads((run / METRICS_FILE).read_text())["history"])
 
 
 def main() -> None:

@@ -53,6 +53,13 @@ def episode_targets(cfg: RLConfig, world: WorldConfig, episodes: int, seed: int)
     return env.reset()[TARGETS_KEY].flatten(1).sum(1).double()
 
 
+def eval_points(history: list[dict]) -> list[tuple[int, float]]:
+    """``(iteration, greedy evaluation coverage)`` of each record of an RL run's ``history``."""
+    return [
+        (int(h["iteration"]), float(h["eval_coverage"])) for h in history if "eval_coverage" in h
+    ]
+
+
 def learning_curve(path: Path, history: list[dict], evaluation: dict | None) -> Path:
     """Sampled-policy episode coverage per iteration and greedy evaluation points; PNG."""
     from matplotlib.figure import Figure
@@ -60,7 +67,7 @@ def learning_curve(path: Path, history: list[dict], evaluation: dict | None) -> 
     fig = Figure(figsize=(6.5, 4.0), layout="constrained")
     ax = fig.subplots()
     tr = [(h["iteration"], h["episode_coverage"]) for h in history if "episode_coverage" in h]
-    ev = [(h["iteration"], h["eval_coverage"]) for h in history if "eval_coverage" in h]
+    ev = eval_points(history)
     if tr:
         ax.plot(*zip(*tr, strict=True), color="#1f6fa8", lw=1, label="training (sampled)")
     if ev:
